@@ -1,0 +1,3 @@
+from calibgraph.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,170 @@
+"""YAML configs: loading, ``--set dotted.key=value`` overrides, and validation errors that name
+the key, the value and what is allowed.
+
+Each pipeline declares its config as a pydantic model (``pipelines/<name>.py``); the ``pipeline``
+key of a config file says which one it is.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from calibgraph.errors import ConfigError
+from calibgraph.gravity import normal_gravity
+
+PACKAGED_CONFIGS = Path(__file__).resolve().parent / "configs"
+
+
+class Strict(BaseModel):
+    """Base of config sections: unknown keys are errors, not silently ignored."""
+
+    model_config = ConfigDict(extra="forbid", validate_default=True)
+
+
+class GravityLocation(Strict):
+    latitude_deg: float = Field(ge=-90, le=90)
+    height_m: float = Field(0.0, ge=-500, le=10000)
+
+
+def gravity_value(spec: float | GravityLocation) -> float:
+    """Gravity in m/s^2 from a number or a location (WGS-84 normal gravity)."""
+    if isinstance(spec, GravityLocation):
+        return normal_gravity(spec.latitude_deg, spec.height_m)
+    return float(spec)
+
+
+def check_gravity(value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError("give a number in m/s^2 or {latitude_deg, height_m}")
+    if isinstance(value, (int, float)):
+        if not 9.7 <= value <= 9.9:
+            hint = " (that looks like cm/s^2)" if 970 <= value <= 990 else " (that looks like g, not m/s^2)" if 0.9 < value < 1.1 else ""
+            raise ValueError(f"gravity must be in m/s^2, between 9.7 and 9.9 on Earth's surface{hint}")
+    return value
+
+
+class RobustConfig(Strict):
+    kernel: Literal["none", "huber", "cauchy", "tukey", "geman_mcclure"] = "none"
+    k: float = Field(1.345, gt=0, description="threshold in units of the residual's sigma")
+
+
+class FactorEntry(Strict):
+    """An extra factor for a stage's graph: a registered name, its variables and its parameters."""
+
+    name: str
+    variables: dict[str, str] = Field(default_factory=dict, description="factor role -> graph variable name")
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class SolverConfig(Strict):
+    max_iterations: int = Field(100, ge=1)
+    relative_tolerance: float = Field(1e-10, gt=0)
+
+
+def _set_dotted(raw: dict, dotted: str, value: Any, source: str) -> None:
+    parts = dotted.split(".")
+    node = raw
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise ConfigError(f"{source}: --set {dotted}: '{'.'.join(parts[: i + 1])}' is a value, not a section")
+        node = child
+    node[parts[-1]] = value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise ConfigError(f"--set {text}: expected dotted.key=value, e.g. --set static.init_duration=50")
+    key, value = text.split("=", 1)
+    key = key.strip()
+    if not key or any(not p for p in key.split(".")):
+        raise ConfigError(f"--set {text}: the key is empty")
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else None
+    except yaml.YAMLError:
+        parsed = value
+    return key, parsed
+
+
+def resolve_config_path(spec: str | Path) -> Path:
+    """A config file path, or the name of a packaged config (``imu_intrinsics``)."""
+    path = Path(spec)
+    if path.is_file():
+        return path
+    for candidate in (PACKAGED_CONFIGS / path.name, PACKAGED_CONFIGS / f"{path.name}.yaml"):
+        if candidate.is_file():
+            return candidate
+    names = sorted(p.stem for p in PACKAGED_CONFIGS.glob("*.yaml")) if PACKAGED_CONFIGS.is_dir() else []
+    raise ConfigError(f"{spec}: no such config file; packaged configs: {', '.join(names) or 'none'}")
+
+
+def load_raw(spec: str | Path, overrides: list[str] = ()) -> tuple[dict, Path]:
+    path = resolve_config_path(spec)
+    try:
+        raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of keys, not {type(raw).__name__}")
+    for text in overrides:
+        key, value = parse_override(text)
+        _set_dotted(raw, key, value, str(path))
+    return raw, path
+
+
+def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
+    """Field names of the section at ``loc`` (for 'unknown key' messages)."""
+    current: Any = model
+    for part in loc:
+        fields = getattr(current, "model_fields", None)
+        if fields is None or part not in fields:
+            return []
+        annotation = fields[part].annotation
+        candidates = [annotation, *getattr(annotation, "__args__", ())]
+        current = next((c for c in candidates if isinstance(c, type) and issubclass(c, BaseModel)), None)
+        if current is None:
+            return []
+    return list(getattr(current, "model_fields", {}))
+
+
+def format_validation_error(exc: ValidationError, model: type[BaseModel], source: str) -> str:
+    lines = []
+    for error in exc.errors(include_url=False):
+        loc = tuple(p for p in error["loc"] if not (isinstance(p, str) and p[:1].isupper()) and p not in ("function-after", "function-before"))
+        key = ".".join(str(p) for p in loc) or "(top level)"
+        if error["type"] == "extra_forbidden":
+            allowed = _allowed_keys(model, loc[:-1])
+            lines.append(f"{key}: unknown key; allowed here: {', '.join(allowed)}")
+        elif error["type"] == "missing":
+            lines.append(f"{key}: required key is missing")
+        else:
+            message = error["msg"].removeprefix("Value error, ")
+            lines.append(f"{key} = {error['input']!r}: {message}")
+    return f"{source}: " + "; ".join(dict.fromkeys(lines))
+
+
+def validate(model: type[BaseModel], raw: dict, source: str) -> BaseModel:
+    try:
+        return model.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, model, source)) from None
+
+
+def dump(config: BaseModel) -> dict:
+    return config.model_dump(mode="json")
+
+
+__all__ = [
+    "Strict", "GravityLocation", "RobustConfig", "FactorEntry", "SolverConfig", "check_gravity",
+    "gravity_value", "load_raw", "validate", "dump", "field_validator", "PACKAGED_CONFIGS",
+]

@@ -1,0 +1,103 @@
+"""One dataset of time-series streams, the form every reader produces and every pipeline takes.
+
+Units inside are SI; a stream whose values are raw sensor output (ADC counts) says so in ``units``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calibgraph.errors import InputError
+
+
+@dataclass(frozen=True)
+class InputFile:
+    """A file that was read, with its content hash, so results say exactly what they came from."""
+
+    path: Path
+    sha256: str
+    format: str
+
+    @classmethod
+    def of(cls, path: Path, fmt: str) -> "InputFile":
+        digest = hashlib.sha256()
+        with open(path, "rb") as handle:
+            for chunk in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(chunk)
+        return cls(Path(path), digest.hexdigest(), fmt)
+
+
+@dataclass(frozen=True)
+class Stream:
+    """Samples of one sensor instance: ``t`` (N,) seconds on the log's clock, ``values`` (N, k)."""
+
+    sensor: str  # "accel", "gyro", "mag", ...
+    instance: int
+    t: np.ndarray
+    values: np.ndarray
+    units: str  # "m/s^2", "rad/s", "gauss", or "counts" for raw output
+    source: str  # message or columns it came from
+    path: Path
+    conversion: str = "none"  # what the reader did to reach ``units``
+
+    def __post_init__(self) -> None:
+        if self.t.ndim != 1 or self.values.ndim != 2 or len(self.t) != len(self.values):
+            raise ValueError(f"stream {self.sensor}: t (N,) and values (N, k) must agree")
+
+    @property
+    def count(self) -> int:
+        return len(self.t)
+
+    @property
+    def rate_hz(self) -> float:
+        if self.count < 2:
+            return 0.0
+        return float(1.0 / np.median(np.diff(self.t)))
+
+    def describe(self) -> dict:
+        return {
+            "sensor": self.sensor,
+            "instance": self.instance,
+            "source": self.source,
+            "file": str(self.path),
+            "count": self.count,
+            "rate_hz": round(self.rate_hz, 3),
+            "t_start": float(self.t[0]) if self.count else None,
+            "t_end": float(self.t[-1]) if self.count else None,
+            "units": self.units,
+            "conversion": self.conversion,
+        }
+
+
+@dataclass
+class Dataset:
+    """Streams read from one or more input files of one recording (one clock)."""
+
+    streams: list[Stream] = field(default_factory=list)
+    inputs: list[InputFile] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def extend(self, other: "Dataset") -> None:
+        self.streams.extend(other.streams)
+        self.inputs.extend(other.inputs)
+        self.notes.extend(other.notes)
+
+    def sensors(self) -> list[str]:
+        return sorted({s.sensor for s in self.streams})
+
+    def get(self, sensor: str, instance: int | None = None) -> Stream:
+        """The stream of ``sensor`` (lowest instance unless one is named), or a clear error."""
+        found = [s for s in self.streams if s.sensor == sensor and (instance is None or s.instance == instance)]
+        if not found:
+            files = ", ".join(str(f.path) for f in self.inputs) or "no input"
+            have = ", ".join(f"{s.sensor}[{s.instance}] from {s.source}" for s in self.streams) or "no streams"
+            raise InputError(
+                files,
+                f"no {sensor} data{'' if instance is None else f' of instance {instance}'} (found: {have})",
+                hint=f"pass the {sensor} recording with --input {sensor}=PATH",
+            )
+        return min(found, key=lambda s: s.instance)

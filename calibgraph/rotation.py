@@ -1,0 +1,47 @@
+"""Small rotation helpers (Hamilton quaternions [w, x, y, z], rotation matrices body -> world)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def exp_so3(phi: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula: the rotation matrix of rotation vector ``phi``."""
+    angle = float(np.linalg.norm(phi))
+    if angle < 1e-12:
+        return np.eye(3) + skew(phi)
+    k = skew(phi / angle)
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+
+
+def log_so3(R: np.ndarray) -> np.ndarray:
+    """Rotation vector of ``R`` (angle in [0, pi])."""
+    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    if angle < 1e-9:
+        return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    if np.pi - angle < 1e-6:
+        # Near pi: the axis from the symmetric part.
+        M = (R + np.eye(3)) / 2.0
+        axis = M[:, int(np.argmax(np.diag(M)))]
+        return angle * axis / np.linalg.norm(axis)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return angle * w / (2.0 * np.sin(angle))
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A rotation drawn uniformly from SO(3)."""
+    return quat_to_matrix(rng.normal(size=4))

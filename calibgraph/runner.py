@@ -1,0 +1,96 @@
+"""``calibgraph run``: config + inputs -> pipeline -> results folder, written atomically."""
+
+from __future__ import annotations
+
+import logging
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import yaml
+
+from calibgraph.config import load_raw, validate
+from calibgraph.dataset import Dataset
+from calibgraph.errors import CalibgraphError, InputError
+from calibgraph.output import atomic_directory
+from calibgraph.pipelines import Context, get_pipeline
+from calibgraph.readers import TableOptions, read_input
+
+log = logging.getLogger("calibgraph")
+_SENSOR = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    path: Path
+    sensor: str | None = None
+
+    @classmethod
+    def parse(cls, text: str) -> "InputSpec":
+        """``PATH`` or ``SENSOR=PATH``."""
+        name, sep, rest = text.partition("=")
+        if sep and _SENSOR.match(name) and rest:
+            return cls(Path(rest), name)
+        return cls(Path(text))
+
+
+def load_config(spec: str | Path, overrides: Sequence[str] = ()):
+    raw, path = load_raw(spec, list(overrides))
+    pipeline = get_pipeline(raw.get("pipeline"), str(path))
+    return pipeline, validate(pipeline.config_model, raw, str(path)), path
+
+
+def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str]) -> Dataset:
+    if not inputs:
+        raise CalibgraphError("no input: pass the recording with --input PATH or --input SENSOR=PATH")
+    dataset = Dataset()
+    input_cfg = getattr(config, "input", None)
+    for spec in inputs:
+        if spec.sensor is not None and spec.sensor not in sensors:
+            raise InputError(spec.path, f"sensor '{spec.sensor}' is not an input of this pipeline",
+                             hint=f"allowed: {', '.join(sensors)}")
+        options = TableOptions(
+            sensor=spec.sensor,
+            time_scale=getattr(input_cfg, "time_scale", 1.0),
+            rate_hz=getattr(input_cfg, "rate_hz", None),
+        )
+        part = read_input(spec.path, options)
+        for stream in part.streams:
+            log.info("read %s[%d] from %s: %d samples at %.1f Hz (%s)", stream.sensor, stream.instance,
+                     stream.source, stream.count, stream.rate_hz, stream.units)
+        dataset.extend(part)
+    return dataset
+
+
+def load_reference(path: Path | None) -> dict | None:
+    if path is None:
+        return None
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise InputError(path, f"reference calibration cannot be read ({exc})") from None
+    if not isinstance(data, dict):
+        raise InputError(path, "reference calibration must be a mapping like calibration.yaml")
+    return data
+
+
+def run(
+    config: str | Path,
+    inputs: Sequence[InputSpec],
+    out: Path,
+    overrides: Sequence[str] = (),
+    reference: Path | None = None,
+) -> Context:
+    pipeline, cfg, source = load_config(config, overrides)
+    ref = load_reference(reference)
+    dataset = read_inputs(inputs, cfg, pipeline.sensors)
+    out = Path(out)
+    for f in dataset.inputs:
+        if out.absolute() == f.path.absolute() or out.absolute() in f.path.absolute().parents:
+            raise CalibgraphError(f"--out {out}: holds the input {f.path}; choose another folder, inputs are never modified")
+    with atomic_directory(out) as tmp:
+        ctx = Context(config=cfg, config_source=source, dataset=dataset, out=tmp, reference=ref)
+        pipeline.run(ctx)
+    ctx.out = out
+    return ctx

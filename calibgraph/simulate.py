@@ -1,0 +1,176 @@
+"""Simulated multi-pose static IMU sessions with known calibration: the truth for accuracy tests.
+
+The sensor starts still for ``init_duration``, then is turned (about its own origin, so the
+accelerometer sees only gravity and the turn's rate) into ``poses`` orientations drawn uniformly
+from SO(3), holding each still. Readings are made from the truth by inverting the model
+``calibrated = T K (raw - b)``: ``raw = b + (T K)^-1 (true + noise)``, with white noise of
+``noise_sigma`` per axis in calibrated units. Frames: world NED, body FRD; a still, level sensor
+reads specific force (0, 0, -g).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+from pydantic import Field
+
+from calibgraph.config import Strict, load_raw, validate
+from calibgraph.errors import ConfigError
+from calibgraph.output import atomic_directory, dump_yaml
+from calibgraph.rotation import exp_so3, log_so3, random_rotation
+from calibgraph.triad import TriadModel
+
+
+class TriadTruth(Strict):
+    misalignment: list[float]
+    K: list[float] = Field(min_length=3, max_length=3)
+    b: list[float] = Field(min_length=3, max_length=3)
+    noise_sigma: float = Field(ge=0)
+
+
+def _default_accel() -> TriadTruth:
+    return TriadTruth(misalignment=[0.004, -0.007, 0.011], K=[1.021, 0.984, 1.012], b=[0.21, -0.14, 0.33], noise_sigma=0.01)
+
+
+def _default_gyro() -> TriadTruth:
+    return TriadTruth(misalignment=[0.006, -0.004, 0.009, 0.003, -0.008, 0.005], K=[0.97, 1.03, 1.015],
+                      b=[0.011, -0.007, 0.004], noise_sigma=0.002)
+
+
+class SimulateConfig(Strict):
+    simulate: Literal["imu_static_session"] = "imu_static_session"
+    seed: int = 0
+    rate_hz: float = Field(100.0, gt=0)
+    gravity: float = Field(9.80665, ge=9.7, le=9.9)
+    init_duration: float = Field(30.0, gt=0)
+    poses: int = Field(36, ge=1)
+    static_duration: tuple[float, float] = (2.0, 4.0)
+    motion_duration: tuple[float, float] = (1.0, 2.0)
+    units: Literal["si", "counts"] = "si"
+    accelerometer: TriadTruth = Field(default_factory=_default_accel)
+    gyroscope: TriadTruth = Field(default_factory=_default_gyro)
+    outputs: list[Literal["tlog", "table"]] = Field(default_factory=lambda: ["tlog", "table"])
+
+
+@dataclass
+class Session:
+    t: np.ndarray
+    accel: np.ndarray  # raw (N, 3)
+    gyro: np.ndarray  # raw (N, 3)
+    static: list[tuple[float, float]]  # true still periods [t_start, t_end]
+    truth: dict
+
+
+def _truth_theta(truth: TriadTruth, model: TriadModel, what: str) -> np.ndarray:
+    if len(truth.misalignment) != model.m:
+        raise ConfigError(f"{what}.misalignment: {model.m} values needed for a '{model.structure}' T, got {len(truth.misalignment)}")
+    return model.pack(truth.misalignment, truth.K, truth.b)
+
+
+def _readings(model: TriadModel, theta: np.ndarray, true: np.ndarray, sigma: float, rng) -> np.ndarray:
+    TK = model.T(theta) * model.K(theta)[None, :]
+    noisy = true + rng.normal(scale=sigma, size=true.shape)
+    return noisy @ np.linalg.inv(TK).T + model.b(theta)
+
+
+def simulate_session(cfg: SimulateConfig) -> Session:
+    rng = np.random.default_rng(cfg.seed)
+    dt = 1.0 / cfg.rate_hz
+    g_world = np.array([0.0, 0.0, cfg.gravity])  # NED: gravity points down
+    rotations: list[np.ndarray] = []
+    rates: list[np.ndarray] = []
+    static: list[tuple[float, float]] = []
+    R = random_rotation(rng)
+
+    def hold(seconds: float) -> None:
+        n = max(1, int(round(seconds / dt)))
+        start = len(rotations) * dt
+        rotations.extend([R] * n)
+        rates.extend([np.zeros(3)] * n)
+        static.append((start, (len(rotations) - 1) * dt))
+
+    hold(cfg.init_duration)
+    for _ in range(cfg.poses - 1):
+        target = random_rotation(rng)
+        phi = log_so3(R.T @ target)
+        duration = rng.uniform(*cfg.motion_duration)
+        n = max(2, int(round(duration / dt)))
+        tau = (np.arange(1, n + 1)) / n
+        s = (1.0 - np.cos(np.pi * tau)) / 2.0
+        sdot = np.pi / (2.0 * duration) * np.sin(np.pi * tau)
+        for sk, sd in zip(s, sdot):
+            rotations.append(R @ exp_so3(sk * phi))
+            rates.append(sd * phi)  # rotation about a fixed body axis: body rate = s' phi
+        R = R @ exp_so3(phi)
+        hold(rng.uniform(*cfg.static_duration))
+
+    Rs = np.array(rotations)
+    t = np.arange(len(Rs)) * dt
+    force = -np.einsum("nji,j->ni", Rs, g_world)  # f_b = R^T (a - g), a = 0
+    omega = np.array(rates)
+    accel_model, gyro_model = TriadModel("upper"), TriadModel("general")
+    theta_a = _truth_theta(cfg.accelerometer, accel_model, "accelerometer")
+    theta_g = _truth_theta(cfg.gyroscope, gyro_model, "gyroscope")
+    accel = _readings(accel_model, theta_a, force, cfg.accelerometer.noise_sigma, rng)
+    gyro = _readings(gyro_model, theta_g, omega, cfg.gyroscope.noise_sigma, rng)
+    if cfg.units == "counts":
+        accel, gyro = np.round(accel), np.round(gyro)
+    truth = {
+        "model": "calibrated = T K (raw - b); raw readings are made from the truth as b + (T K)^-1 (true + noise)",
+        "seed": cfg.seed,
+        "gravity": cfg.gravity,
+        "rate_hz": cfg.rate_hz,
+        "units": {"raw": "counts" if cfg.units == "counts" else "m/s^2 and rad/s"},
+        "accelerometer": _truth_yaml(accel_model, theta_a, cfg.accelerometer.noise_sigma),
+        "gyroscope": _truth_yaml(gyro_model, theta_g, cfg.gyroscope.noise_sigma),
+        "static_intervals": [[float(a), float(b)] for a, b in static],
+        "max_rate_deg_s": float(np.degrees(np.max(np.linalg.norm(omega, axis=1)))),
+    }
+    return Session(t, accel, gyro, static, truth)
+
+
+def _truth_yaml(model: TriadModel, theta: np.ndarray, sigma: float) -> dict:
+    return {
+        "T": [[float(v) for v in row] for row in model.T(theta)],
+        "K": [float(v) for v in model.K(theta)],
+        "b": [float(v) for v in model.b(theta)],
+        "misalignment": {n: float(v) for n, v in zip(model.misalignment_names, theta[: model.m])},
+        "noise_sigma": float(sigma),
+    }
+
+
+def write_table(path: Path, session: Session) -> None:
+    data = np.column_stack([session.t, session.accel, session.gyro])
+    np.savetxt(path, data, fmt="%.10g", header="t ax ay az gx gy gz  (calibgraph simulate)", comments="# ")
+
+
+def write_tlog(path: Path, session: Session, units: str) -> None:
+    from calibgraph.readers.mavlink_writer import imu_tlog
+
+    if units == "counts":
+        if np.abs(session.accel).max() > 32767 or np.abs(session.gyro).max() > 32767:
+            raise ConfigError("simulate: counts exceed int16, which RAW_IMU cannot carry; "
+                              "use biases near 0 counts or units: si, or outputs: [table]")
+        imu_tlog(path, session.t, session.accel, session.gyro, message="RAW_IMU")
+    else:
+        imu_tlog(path, session.t, session.accel, session.gyro, message="HIGHRES_IMU")
+
+
+def simulate_from_config(spec: str | Path, out: Path, overrides: Sequence[str] = ()) -> list[Path]:
+    raw, source = load_raw(spec, list(overrides))
+    cfg: SimulateConfig = validate(SimulateConfig, raw, str(source))  # type: ignore[assignment]
+    session = simulate_session(cfg)
+    written = []
+    with atomic_directory(out, marker="truth.yaml") as tmp:
+        if "table" in cfg.outputs:
+            write_table(tmp / "session.txt", session)
+            written.append(Path(out) / "session.txt")
+        if "tlog" in cfg.outputs:
+            write_tlog(tmp / "session.tlog", session, cfg.units)
+            written.append(Path(out) / "session.tlog")
+        (tmp / "truth.yaml").write_text(dump_yaml({**session.truth, "config": cfg.model_dump(mode="json")}), encoding="utf-8")
+        written.append(Path(out) / "truth.yaml")
+    return written

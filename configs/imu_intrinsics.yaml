@@ -1,0 +1,45 @@
+# IMU intrinsics: accelerometer misalignment T_a, scale K_a and bias b_a from a multi-pose
+# static session (Tedaldi, Pretto, Menegatti, ICRA 2014). Every key is shown with its default.
+#
+#   calibgraph run configs/imu_intrinsics.yaml --input accel=acc.txt --out results/
+#   calibgraph run imu_intrinsics --input session.tlog --out results/ --set gravity=9.81744
+#
+# Calibrated reading = T K (raw - b); T upper triangular with unit diagonal (the accelerometer's
+# axes define the body frame), K diagonal. Any key can be set from the command line with
+# --set dotted.key=value.
+pipeline: imu_intrinsics
+
+# Local gravity magnitude in m/s^2, or the location to compute it from (WGS-84 normal gravity):
+#   gravity: {latitude_deg: 45.41, height_m: 12}
+gravity: 9.80665
+
+input:
+  time_scale: 1.0     # a table's time column times this gives seconds (1e-3 for ms, 1e-6 for us)
+  rate_hz: null       # sample rate, only for tables without a time column
+
+static:
+  init_duration: 30.0     # s: the still period at the start of the recording (the detector's reference)
+  window: 1.0             # s: centred window of the variance used to detect still samples
+  multipliers: [2, 3, 4, 5, 6, 7, 8, 9, 10]  # threshold = multiplier x the variance norm of the still period;
+                          # each is tried and the one with the lowest cost per residual is kept
+  min_intervals: 12       # fewer static intervals than this is refused (9 parameters to observe)
+  min_duration: 1.0       # s: shorter still periods are not used
+  samples_per_interval: 100  # central samples taken from each interval (null: all of them)
+
+accelerometer:
+  factor: triad_norm      # the norm factor (see `calibgraph factors`); a plugin's may be named instead
+  residual: sample        # sample: one residual per static sample; interval_mean: one per interval
+  noise_sigma: auto       # m/s^2 per sample; auto: the spread of the norm over the still period
+  robust:
+    kernel: none          # none, huber, cauchy, tukey or geman_mcclure, applied to each residual
+    k: 1.345              # kernel threshold, in sigmas
+  free: [T, K, b]         # parameter groups to estimate; the others stay at identity / zero
+  factors: []             # extra factors on the variable 'accel.intrinsics', e.g.
+                          # - {name: vector_prior, params: {components: [K_x], mean: [1.0], sigma: [0.01]}}
+
+solver:
+  max_iterations: 100
+  relative_tolerance: 1.0e-10
+
+report:
+  plots: true             # write report.html with its PNG plots

@@ -1,0 +1,178 @@
+"""IMU intrinsics: accelerometer misalignment, scale and bias from a multi-pose static session.
+
+Tedaldi, Pretto, Menegatti, "A Robust and Easy to Implement Method for IMU Calibration without
+External Equipments", ICRA 2014. Config: ``configs/imu_intrinsics.yaml`` documents every key.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+from typing import Literal, Union
+
+import numpy as np
+from pydantic import Field, field_validator
+
+import calibgraph
+from calibgraph.config import (
+    FactorEntry, GravityLocation, RobustConfig, SolverConfig, Strict, check_gravity, dump, gravity_value,
+)
+from calibgraph.output import dump_yaml
+from calibgraph.pipelines.base import Context, Pipeline, ReportSection
+from calibgraph.pipelines.stages import accel_calibration
+from calibgraph.pipelines.stages.report import accel_report, write_html
+
+log = logging.getLogger("calibgraph")
+
+MODEL_TEXT = (
+    "calibrated = T K (raw - b): subtract the bias b from the raw reading, multiply each axis by "
+    "its scale (the diagonal of K), then correct the axes' misalignment with T. The accelerometer's "
+    "T is upper triangular with unit diagonal, [[1, -alpha_yz, alpha_zy], [0, 1, -alpha_zx], [0, 0, 1]]: "
+    "its axes define the body frame (FRD). sigma holds the 1-sigma uncertainty of each entry."
+)
+
+
+class InputConfig(Strict):
+    time_scale: float = Field(1.0, gt=0, description="multiply a table's time column by this to get seconds")
+    rate_hz: float | None = Field(None, gt=0, description="sample rate of tables without a time column")
+
+
+class StaticConfig(Strict):
+    init_duration: float = Field(30.0, gt=0)
+    window: float = Field(1.0, gt=0)
+    multipliers: list[float] = Field(default_factory=lambda: [2, 3, 4, 5, 6, 7, 8, 9, 10], min_length=1)
+    min_intervals: int = Field(12, ge=1)
+    min_duration: float = Field(1.0, gt=0)
+    samples_per_interval: int | None = Field(100, ge=1)
+
+    @field_validator("multipliers")
+    @classmethod
+    def _positive(cls, value: list[float]) -> list[float]:
+        if any(m <= 0 for m in value):
+            raise ValueError("every multiplier must be > 0")
+        return value
+
+
+class AccelerometerConfig(Strict):
+    factor: str = "triad_norm"
+    residual: Literal["sample", "interval_mean"] = "sample"
+    noise_sigma: Union[Literal["auto"], float] = "auto"
+    robust: RobustConfig = Field(default_factory=RobustConfig)
+    free: list[Literal["T", "K", "b"]] = Field(default_factory=lambda: ["T", "K", "b"])
+    factors: list[FactorEntry] = Field(default_factory=list)
+
+    @field_validator("noise_sigma")
+    @classmethod
+    def _sigma(cls, value):
+        if value != "auto" and not value > 0:
+            raise ValueError("noise_sigma must be 'auto' or a number > 0 (m/s^2 per sample)")
+        return value
+
+
+class ReportConfig(Strict):
+    plots: bool = True
+
+
+class ImuIntrinsicsConfig(Strict):
+    pipeline: Literal["imu_intrinsics"]
+    gravity: Union[float, GravityLocation] = 9.80665
+    input: InputConfig = Field(default_factory=InputConfig)
+    static: StaticConfig = Field(default_factory=StaticConfig)
+    accelerometer: AccelerometerConfig = Field(default_factory=AccelerometerConfig)
+    solver: SolverConfig = Field(default_factory=SolverConfig)
+    report: ReportConfig = Field(default_factory=ReportConfig)
+
+    _check_gravity = field_validator("gravity", mode="before")(classmethod(lambda cls, v: check_gravity(v)))
+
+
+def _vec(a) -> list:
+    return [float(v) for v in np.asarray(a).ravel()]
+
+
+def _mat(a) -> list:
+    return [_vec(row) for row in np.asarray(a)]
+
+
+class AccelerometerStage:
+    name = "accelerometer calibration"
+
+    def run(self, ctx: Context) -> None:
+        cfg: ImuIntrinsicsConfig = ctx.config  # type: ignore[assignment]
+        stream = ctx.dataset.get("accel")
+        ctx.results["accelerometer"] = accel_calibration.calibrate(
+            stream, gravity=gravity_value(cfg.gravity), static=cfg.static, accel=cfg.accelerometer, solver=cfg.solver
+        )
+        ctx.results["accel_stream"] = stream
+
+
+def accelerometer_yaml(result: accel_calibration.AccelResult, units: str) -> dict:
+    names = accel_calibration.MODEL.names
+    s = result.sigma
+    return {
+        "T": _mat(result.T),
+        "K": _vec(result.K),
+        "b": _vec(result.b),
+        "sigma": {"T": _mat(result.sigma_T()), "K": _vec(s[3:6]), "b": _vec(s[6:9])},
+        "residual_rms": float(result.residual_rms),
+        "residual_rms_before": float(result.residual_rms_before),
+        "misalignment": {n: float(v) for n, v in zip(names[:3], result.theta[:3])},
+        "covariance": {"order": list(names), "matrix": _mat(result.cov)},
+        "units": {"raw": units, "calibrated": "m/s^2", "K": f"m/s^2 per {units}", "b": units, "T": "1"},
+        "gravity": float(result.gravity),
+        "residual": result.residual_mode,
+        "noise_sigma": float(result.noise_sigma),
+        "variance_factor": float(result.variance_factor),
+        "threshold_multiplier": float(result.intervals.multiplier),
+        "sweep": [
+            {"multiplier": e.multiplier, "intervals": e.intervals, "residuals": e.residuals,
+             "cost_per_residual": e.cost_per_residual, "rms": e.rms}
+            for e in result.sweep
+        ],
+        "solver": {"iterations": result.iterations, "converged": bool(result.converged)},
+    }
+
+
+class CalibrationFileStage:
+    name = "calibration.yaml"
+
+    def run(self, ctx: Context) -> None:
+        result = ctx.results["accelerometer"]
+        stream = ctx.results["accel_stream"]
+        units = stream.units if stream.units != "as recorded" else result.prescale.units
+        data = {
+            "calibgraph": calibgraph.__version__,
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "model": MODEL_TEXT,
+            "frames": "body FRD (the accelerometer's axes), world NED",
+            "static_intervals": len(result.intervals),
+            "accelerometer": accelerometer_yaml(result, units),
+            "inputs": [{"path": str(f.path), "sha256": f.sha256, "format": f.format} for f in ctx.dataset.inputs],
+            "streams": [s.describe() for s in ctx.dataset.streams],
+            "notes": list(ctx.dataset.notes),
+            "config": {"source": str(ctx.config_source), **dump(ctx.config)},
+        }
+        (ctx.out / "calibration.yaml").write_text(
+            "# calibgraph result. " + MODEL_TEXT + "\n" + dump_yaml(data), encoding="utf-8"
+        )
+        ctx.results["calibration"] = data
+
+
+class ReportStage:
+    name = "report"
+
+    def run(self, ctx: Context) -> None:
+        cfg: ImuIntrinsicsConfig = ctx.config  # type: ignore[assignment]
+        if cfg.report.plots:
+            ctx.report.append(accel_report(ctx.out, ctx.results["accel_stream"], ctx.results["accelerometer"], ctx.reference))
+        write_html(ctx.out / "report.html", "IMU intrinsics", ctx.results["calibration"], ctx.report)
+
+
+PIPELINE = Pipeline(
+    name="imu_intrinsics",
+    description="accelerometer T_a, K_a, b_a from a multi-pose static session (Tedaldi et al., ICRA 2014)",
+    config_model=ImuIntrinsicsConfig,
+    stages=(AccelerometerStage(), CalibrationFileStage(), ReportStage()),
+    sensors=("accel", "gyro"),
+)
+
+__all__ = ["PIPELINE", "ImuIntrinsicsConfig", "ReportSection"]

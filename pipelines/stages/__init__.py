@@ -1,0 +1,1 @@
+"""Stages: one step of a pipeline each, over the streams of one dataset."""

@@ -1,0 +1,301 @@
+"""Accelerometer self-calibration: T_a, K_a, b_a from the gravity norm in every static pose.
+
+Tedaldi, Pretto, Menegatti, ICRA 2014, Sec. IV-B. With ``a = T K (raw - b)`` the calibrated
+specific force, every static sample satisfies ``||a|| = g``; one batched factor holds the
+residuals ``g - ||a||`` of all static samples (or of the interval means). The static detector's
+threshold multiplier is swept and the set with the lowest cost *per residual* is kept (an
+unnormalised cost would favour the multipliers that find fewer intervals).
+
+No initial guess is asked for: the data are first mapped to m/s^2 by an axis-aligned ellipsoid
+fit of the interval means (the *prescale* ``x~ = K0 (raw - b0)``); the solver's variable is the
+calibration of ``x~``, which is composed with the prescale into the physical result.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import gtsam
+import numpy as np
+
+from calibgraph.dataset import Stream
+from calibgraph.errors import ConfigError, ObservabilityError
+from calibgraph.factors import Binding, get_factor
+from calibgraph.factors.robust import RowKernel
+from calibgraph.factors.triad_norm import TriadNormFactor
+from calibgraph.solver import SolveResult, levenberg_marquardt
+from calibgraph.triad import TriadModel
+from calibgraph.pipelines.stages.static_detection import StaticDetector, StaticIntervals
+
+log = logging.getLogger(__name__)
+
+VARIABLE = "accel.intrinsics"
+MODEL = TriadModel("upper")
+GROUPS = {"T": slice(0, 3), "K": slice(3, 6), "b": slice(6, 9)}
+
+
+@dataclass(frozen=True)
+class Prescale:
+    """``x~ = K0 (raw - b0)`` in m/s^2: the starting point found from the data."""
+
+    K0: np.ndarray
+    b0: np.ndarray
+    units: str  # what the raw readings look like: "m/s^2", "g", "mg" or "counts"
+
+    def apply(self, raw: np.ndarray) -> np.ndarray:
+        return (raw - self.b0) * self.K0
+
+    def compose(self, theta: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Physical parameters of raw: T K (K0 (raw - b0) - b) = T (K K0) (raw - (b0 + b / K0))."""
+        phys = theta.copy()
+        phys[3:6] = theta[3:6] * self.K0
+        phys[6:9] = self.b0 + theta[6:9] / self.K0
+        d = np.concatenate([np.ones(3), self.K0, 1.0 / self.K0])
+        return phys, cov * np.outer(d, d)
+
+
+def _units_of(scale: np.ndarray) -> str:
+    s = float(np.median(scale))
+    for name, nominal in (("m/s^2", 1.0), ("g", 9.80665), ("mg", 9.80665e-3)):
+        if 0.8 < s / nominal < 1.25:
+            return name
+    return "counts"
+
+
+def initial_guess(means: np.ndarray, g: float) -> Prescale:
+    """Axis-aligned ellipsoid ``sum_j K0_j^2 (x_j - b0_j)^2 = g^2`` through the interval means.
+
+    Linear least squares on ``sum_j p_j x_j^2 + q_j x_j = 1`` (data centred and scaled first);
+    falls back to per-axis (max + min) / 2 and (max - min) / 2 where the fit is not an ellipsoid.
+    """
+    centre, spread = means.mean(axis=0), means.std(axis=0) + 1e-300
+    z = (means - centre) / spread
+    A = np.hstack([z * z, z])
+    sol, *_ = np.linalg.lstsq(A, np.ones(len(z)), rcond=None)
+    p, q = sol[:3], sol[3:]
+    if np.all(p > 0):
+        c = -q / (2.0 * p)
+        G = 1.0 + np.sum(p * c * c)
+        if G > 0:
+            b0 = centre + c * spread
+            K0 = g * np.sqrt(p / G) / spread
+            return Prescale(K0, b0, _units_of(K0))
+    lo, hi = means.min(axis=0), means.max(axis=0)
+    b0, K0 = (hi + lo) / 2.0, 2.0 * g / np.maximum(hi - lo, 1e-300)
+    return Prescale(K0, b0, _units_of(K0))
+
+
+def check_directions(means: np.ndarray, path: Any) -> None:
+    """Refuse when the poses leave a direction unexplored (its scale and bias are not observable).
+
+    Static means on a sphere (or ellipsoid) spread in all three directions; poses that only turn
+    about one axis put them on a circle, flat in one direction.
+    """
+    w, v = np.linalg.eigh(np.cov((means - means.mean(axis=0)).T))
+    if w[0] < 0.01 * w[-1]:
+        axis = v[:, 0] * np.sign(v[np.argmax(np.abs(v[:, 0])), 0])
+        raise ObservabilityError(
+            f"{path}: the static poses do not spread along [{axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}] "
+            f"(spread {np.sqrt(w[0] / w[-1]):.3f} of the largest, 0.1 needed): the scale and bias of that axis are not "
+            "observable; hold the sensor with each face up and down, 30-50 orientations in all"
+        )
+
+
+@dataclass
+class SweepEntry:
+    multiplier: float
+    intervals: int
+    residuals: int
+    cost_per_residual: float | None  # None: skipped (too few intervals)
+    rms: float | None
+
+
+@dataclass
+class AccelResult:
+    theta: np.ndarray  # physical [alpha_yz, alpha_zy, alpha_zx, K_x, K_y, K_z, b_x, b_y, b_z]
+    cov: np.ndarray  # its covariance (zeros on fixed components)
+    prescale: Prescale
+    intervals: StaticIntervals
+    residual_rms: float  # m/s^2, over the residuals of the solve
+    residual_rms_before: float
+    noise_sigma: float  # m/s^2 per sample
+    variance_factor: float  # a-posteriori, per sample or per interval mean, the larger; the covariance is scaled by it if > 1
+    sweep: list[SweepEntry]
+    iterations: int
+    converged: bool
+    residual_mode: str
+    gravity: float
+    detector: StaticDetector
+
+    @property
+    def T(self) -> np.ndarray:
+        return MODEL.T(self.theta)
+
+    @property
+    def K(self) -> np.ndarray:
+        return MODEL.K(self.theta)
+
+    @property
+    def b(self) -> np.ndarray:
+        return MODEL.b(self.theta)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
+
+    def sigma_T(self) -> np.ndarray:
+        return MODEL.sigma_T(self.sigma[0:3])
+
+    def apply(self, raw: np.ndarray) -> np.ndarray:
+        return MODEL.apply(self.theta, raw)
+
+
+def _free_mask(free: Sequence[str]) -> np.ndarray:
+    mask = np.zeros(MODEL.size, bool)
+    for group in free:
+        mask[GROUPS[group]] = True
+    if not mask.any():
+        raise ConfigError("accelerometer.free is empty: name at least one of T, K, b")
+    return mask
+
+
+def _extra_factors(entries: Sequence[Any], binding: Binding) -> list[gtsam.NonlinearFactor]:
+    factors = []
+    for i, entry in enumerate(entries):
+        cls = get_factor(entry.name)
+        bindings = {}
+        for variable in cls.variables:
+            target = entry.variables.get(variable.role, VARIABLE)
+            if target != VARIABLE:
+                raise ConfigError(
+                    f"accelerometer.factors[{i}].variables.{variable.role} = {target!r}: this stage has only '{VARIABLE}'"
+                )
+            bindings[variable.role] = binding
+        try:
+            factors.append(cls.from_config(bindings, entry.params).gtsam_factor())
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"accelerometer.factors[{i}] ({entry.name}): bad params {entry.params}: {exc}") from None
+    return factors
+
+
+def _solve(rows: np.ndarray, sigma: np.ndarray, g: float, cfg: Any, solver: Any, mask: np.ndarray) -> tuple[SolveResult, int]:
+    key = gtsam.symbol("a", 0)
+    fixed = MODEL.identity()
+    kernel = RowKernel(cfg.robust.kernel, cfg.robust.k)
+    if cfg.factor == TriadNormFactor.name:
+        factor = TriadNormFactor(key, rows, g, sigma, model=MODEL, free=mask, fixed=fixed, kernel=kernel)
+    else:  # a plugin's norm factor, built from the same parameters
+        binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask])
+        factor = get_factor(cfg.factor).from_config(
+            {"intrinsics": binding},
+            {"samples": rows, "norm": g, "sigma": sigma, "structure": MODEL.structure,
+             "robust": {"kind": kernel.kind, "k": kernel.k}},
+        )
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(factor.gtsam_factor())
+    binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask])
+    for extra in _extra_factors(cfg.factors, binding):
+        graph.add(extra)
+    values = gtsam.Values()
+    values.insert(key, fixed[mask])
+    result = levenberg_marquardt(
+        graph, values, max_iterations=solver.max_iterations, relative_tolerance=solver.relative_tolerance
+    )
+    return result, key
+
+
+def _rows(x: np.ndarray, intervals: StaticIntervals, mode: str, per_interval: int | None, sigma: float):
+    """Rows of the factor, their sigmas, and the interval each row belongs to."""
+    if mode == "interval_mean":
+        return intervals.means(x), sigma / np.sqrt(intervals.lengths()), np.arange(len(intervals))
+    index = intervals.central(per_interval)
+    group = np.concatenate([np.full(len(i), k) for k, i in enumerate(index)])
+    rows = x[np.concatenate(index)]
+    return rows, np.full(len(rows), sigma), group
+
+
+def _interval_variance_factor(residuals: np.ndarray, sigma: np.ndarray, group: np.ndarray, params: int) -> float:
+    """A-posteriori variance factor of the per-interval mean residuals.
+
+    Per-sample residuals can be white within a pose while the poses disagree with each other
+    (noise that is not white, temperature, nonlinearity): then the interval means scatter more
+    than sigma / sqrt(n) and the per-sample covariance would claim too much.
+    """
+    count = np.bincount(group)
+    if len(count) <= params:
+        return 1.0
+    mean = np.bincount(group, weights=residuals) / count
+    sigma_mean = np.bincount(group, weights=sigma) / count / np.sqrt(count)
+    return float(np.sum((mean / sigma_mean) ** 2) / (len(count) - params))
+
+
+def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver: Any) -> AccelResult:
+    """Calibrate the accelerometer ``stream`` (raw readings in any units)."""
+    detector = StaticDetector.from_stream(stream, static.init_duration, static.window)
+    raw = np.ascontiguousarray(stream.values, dtype=float)
+    candidates = [(m, detector.intervals(m, static.min_duration)) for m in static.multipliers]
+    usable = [(m, iv) for m, iv in candidates if len(iv) >= static.min_intervals]
+    if not usable:
+        best_m, best_iv = max(candidates, key=lambda c: len(c[1]))
+        raise ObservabilityError(
+            f"{stream.path}: found at most {len(best_iv)} static intervals (threshold multiplier {best_m:g}); "
+            f"{static.min_intervals} are needed to determine the 9 accelerometer parameters "
+            f"(static.min_intervals): hold the sensor still in 30-50 orientations, {static.min_duration:g} s or more each, "
+            "or check static.window and static.init_duration"
+        )
+    # Starting point from the intervals of the first usable multiplier.
+    first_m, first_iv = usable[0]
+    raw_means = first_iv.means(raw)
+    check_directions(raw_means, stream.path)
+    prescale = initial_guess(raw_means, gravity)
+    if prescale.units == "m/s^2":  # already SI: calibrate the reading itself
+        prescale = Prescale(np.ones(3), np.zeros(3), "m/s^2")
+    x = np.ascontiguousarray(prescale.apply(raw))
+
+    init_norm = np.linalg.norm(x[: detector.init_end], axis=1)
+    sigma = float(accel.noise_sigma) if accel.noise_sigma != "auto" else float(np.std(init_norm, ddof=1))
+    mask = _free_mask(accel.free)
+    log.info("accelerometer: %d samples, raw units look like %s; noise %.3g m/s^2 per sample",
+             stream.count, prescale.units, sigma)
+
+    sweep: list[SweepEntry] = []
+    best: tuple[float, float, StaticIntervals, SolveResult, int, np.ndarray, np.ndarray] | None = None
+    for m, intervals in candidates:
+        if len(intervals) < static.min_intervals:
+            sweep.append(SweepEntry(m, len(intervals), 0, None, None))
+            log.info("  multiplier %4.1f: %2d intervals, too few", m, len(intervals))
+            continue
+        rows, row_sigma, group = _rows(x, intervals, accel.residual, static.samples_per_interval, sigma)
+        result, key = _solve(rows, row_sigma, gravity, accel, solver, mask)
+        cost = 2.0 * result.final_error / len(rows)
+        theta = MODEL.identity()
+        theta[mask] = result.values.atVector(key)
+        rms = float(np.sqrt(np.mean((gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)) ** 2)))
+        sweep.append(SweepEntry(m, len(intervals), len(rows), cost, rms))
+        log.info("  multiplier %4.1f: %2d intervals, %5d residuals, cost/residual %.4g, rms %.3g m/s^2",
+                 m, len(intervals), len(rows), cost, rms)
+        if best is None or cost < best[0]:
+            best = (cost, m, intervals, result, key, rows, theta, row_sigma, group)
+    assert best is not None
+    cost, m, intervals, result, key, rows, theta, row_sigma, group = best
+
+    dof = len(rows) - int(mask.sum())
+    if dof <= 0:
+        raise ObservabilityError(f"{stream.path}: {len(rows)} residuals for {int(mask.sum())} parameters")
+    variance_factor = 2.0 * result.final_error / dof
+    if accel.residual == "sample":
+        residuals = gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)
+        variance_factor = max(variance_factor, _interval_variance_factor(residuals, row_sigma, group, int(mask.sum())))
+    cov_free = result.covariance(key) * max(1.0, variance_factor)
+    cov = np.zeros((MODEL.size, MODEL.size))
+    cov[np.ix_(mask, mask)] = cov_free
+    phys, phys_cov = prescale.compose(theta, cov)
+    before = float(np.sqrt(np.mean((gravity - np.linalg.norm(rows, axis=1)) ** 2)))
+    after = float(np.sqrt(np.mean((gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)) ** 2)))
+    log.info("accelerometer: kept multiplier %g (%d intervals); rms %.3g -> %.3g m/s^2", m, len(intervals), before, after)
+    return AccelResult(
+        phys, phys_cov, prescale, intervals, after, before, sigma, variance_factor, sweep,
+        result.iterations, result.converged, accel.residual, gravity, detector,
+    )

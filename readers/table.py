@@ -1,0 +1,161 @@
+"""Numeric tables: whitespace or comma separated, optional header, ``#`` comments, optionally gzipped.
+
+Column layouts (time in seconds):
+
+- 4 columns ``t x y z``: one sensor, named by the input (``--input accel=FILE``);
+- 7 columns ``t ax ay az gx gy gz``: accelerometer and gyroscope;
+- 6 columns ``ax ay az gx gy gz`` or 3 columns ``x y z``: no time; samples are taken as evenly
+  spaced at ``rate_hz``, which must then be given.
+
+Values are kept as recorded (units ``as recorded``): a pipeline that needs SI works out the
+scale from the data and states it.
+"""
+
+from __future__ import annotations
+
+import gzip
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from calibgraph.dataset import Dataset, InputFile, Stream
+from calibgraph.errors import InputError
+
+_SPLIT = re.compile(r"[,;\s]+")
+
+
+@dataclass(frozen=True)
+class TableOptions:
+    sensor: str | None = None  # for 4- and 3-column tables
+    time_scale: float = 1.0  # multiply the time column by this to get seconds
+    rate_hz: float | None = None  # for tables without a time column
+
+
+def _open_text(path: Path):
+    with open(path, "rb") as probe:
+        gzipped = probe.read(2) == b"\x1f\x8b"
+    if gzipped:
+        return gzip.open(path, "rt", encoding="utf-8", errors="replace")
+    return open(path, encoding="utf-8", errors="replace")
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+        return True
+    except ValueError:
+        return False
+
+
+def _read_rows(path: Path) -> tuple[list[str] | None, list[int], list[list[str]]]:
+    """Header (or None), the line numbers of data rows, and their tokens."""
+    header: list[str] | None = None
+    numbers: list[int] = []
+    rows: list[list[str]] = []
+    try:
+        with _open_text(path) as handle:
+            for number, line in enumerate(handle, start=1):
+                text = line.split("#", 1)[0].strip()
+                if not text:
+                    continue
+                tokens = [t for t in _SPLIT.split(text) if t]
+                if not rows and header is None and not all(_is_number(t) for t in tokens):
+                    header = tokens
+                    continue
+                numbers.append(number)
+                rows.append(tokens)
+    except (OSError, EOFError, gzip.BadGzipFile) as exc:
+        raise InputError(path, f"cannot be read ({exc})", hint="check that the file is complete") from None
+    return header, numbers, rows
+
+
+def _column_names(ncols: int, sensor: str | None) -> list[str]:
+    if ncols == 7:
+        return ["t", "ax", "ay", "az", "gx", "gy", "gz"]
+    if ncols == 6:
+        return ["ax", "ay", "az", "gx", "gy", "gz"]
+    if ncols == 4:
+        return ["t", "x", "y", "z"]
+    return ["x", "y", "z"]
+
+
+def read_table(path: Path, options: TableOptions = TableOptions()) -> Dataset:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "no such file")
+    header, numbers, rows = _read_rows(path)
+    if not rows:
+        raise InputError(path, "has no data rows", hint="expected numeric columns 't x y z' or 't ax ay az gx gy gz'")
+    ncols = len(rows[0])
+    if ncols not in (3, 4, 6, 7):
+        raise InputError(
+            path,
+            f"line {numbers[0]} has {ncols} columns",
+            hint="expected 4 (t x y z), 7 (t ax ay az gx gy gz), 6 (no time) or 3 (x y z, no time)",
+        )
+    for number, tokens in zip(numbers, rows):
+        if len(tokens) != ncols:
+            raise InputError(
+                path, f"line {number} has {len(tokens)} columns where the first data line has {ncols}",
+                hint="fix or remove that line",
+            )
+    names = _column_names(ncols, options.sensor)
+    try:
+        data = np.array([float(tok) for tokens in rows for tok in tokens]).reshape(len(rows), ncols)
+    except ValueError:
+        for number, tokens in zip(numbers, rows):
+            for name, tok in zip(names, tokens):
+                if not _is_number(tok):
+                    raise InputError(path, f"line {number} has '{tok}', not a number", field=name) from None
+        raise
+    bad = ~np.isfinite(data)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise InputError(
+            path, f"line {numbers[row]} has {data[row, col]} (NaN or infinite); {int(bad.any(axis=1).sum())} rows do",
+            field=names[col], hint="remove those rows or fill them before calibrating",
+        )
+
+    has_time = ncols in (4, 7)
+    if has_time:
+        t = data[:, 0] * options.time_scale
+        values = data[:, 1:]
+        steps = np.diff(t)
+        if len(steps) and np.any(steps <= 0):
+            i = int(np.argmax(steps <= 0))
+            raise InputError(
+                path, f"time does not increase at line {numbers[i + 1]} (t = {t[i + 1]:.9g} s after {t[i]:.9g} s)",
+                field="t", hint="sort the rows by time and remove duplicated samples",
+            )
+        if len(steps):
+            median = float(np.median(steps))
+            if median > 0.5 or median < 1e-6:
+                guess = "milliseconds" if 0.5 < median <= 500 else "microseconds" if median > 500 else "an unknown unit"
+                raise InputError(
+                    path, f"the median time step is {median:.6g}, which looks like {guess}, not seconds",
+                    field="t", hint="give the time in seconds, or set input.time_scale (1e-3 for ms, 1e-6 for us)",
+                )
+    else:
+        if options.rate_hz is None:
+            raise InputError(
+                path, f"has {ncols} columns and no time column",
+                hint="add a first column t in seconds, or set input.rate_hz to the sample rate",
+            )
+        t = np.arange(len(data)) / float(options.rate_hz)
+        values = data
+
+    source = f"{path.name} columns {' '.join(names)}" + (" (header: " + " ".join(header) + ")" if header else "")
+    streams: list[Stream] = []
+    if values.shape[1] == 6:
+        streams.append(Stream("accel", 0, t, np.ascontiguousarray(values[:, :3]), "as recorded", source, path))
+        streams.append(Stream("gyro", 0, t, np.ascontiguousarray(values[:, 3:]), "as recorded", source, path))
+    else:
+        if options.sensor is None:
+            raise InputError(
+                path, f"has one sensor's columns ({' '.join(names)}) but no sensor was named",
+                hint=f"name it: --input accel={path}",
+            )
+        streams.append(Stream(options.sensor, 0, t, np.ascontiguousarray(values), "as recorded", source, path))
+    return Dataset(streams=streams, inputs=[InputFile.of(path, "table")])

@@ -1,0 +1,310 @@
+"""Ground-station MAVLink telemetry logs (``.tlog``): IMU streams from HIGHRES_IMU, RAW_IMU, SCALED_IMU*.
+
+A tlog is a sequence of records, each an 8-byte big-endian UNIX timestamp in microseconds followed
+by one MAVLink v1 (0xFE) or v2 (0xFD) packet. The records are framed here and each packet is checked
+and decoded by pymavlink's MAVLink 2 parser (which also reads v1 packets). Framing is done here rather
+than through ``mavutil.mavlink_connection`` because that reader loses sync after junk bytes (dropping
+many good records), picks the dialect from process-wide state, and treats some paths as serial ports,
+UDP addresses or programs to run. Junk and corrupt packets are skipped, counted and noted.
+
+Stream times come from the message (``time_usec`` or ``time_boot_ms``), not from the log timestamp.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import all as mavlink
+
+from calibgraph.dataset import Dataset, InputFile, Stream
+from calibgraph.errors import InputError
+
+_MAGIC_V1, _MAGIC_V2 = 0xFE, 0xFD
+_MAGIC = re.compile(b"[\xfd\xfe]")
+_MIN_RECORD = 8 + 8  # timestamp + the smallest (empty) v1 packet
+_T_MIN_US, _T_MAX_US = 946_684_800 * 10**6, 4_102_444_800 * 10**6  # 2000-01-01 .. 2100-01-01
+_G = 9.80665e-3  # m/s^2 per mG
+
+_HINT = "record HIGHRES_IMU, RAW_IMU or SCALED_IMU at 50 Hz or more (SR*_RAW_SENS / MAV_CMD_SET_MESSAGE_INTERVAL)"
+
+
+@dataclass(frozen=True)
+class _Kind:
+    """How one IMU message type becomes streams."""
+
+    instance: int | None  # fixed instance, or None to take the ``id`` field (0 when absent)
+    time_field: str
+    time_scale: float
+    units: tuple[str, str, str]  # accel, gyro, mag
+    scales: tuple[float, float, float]
+    conversions: tuple[str, str, str]
+
+
+_SI = ("m/s^2", "rad/s", "gauss")
+_SCALED = _Kind(
+    0, "time_boot_ms", 1e-3, _SI, (_G, 1e-3, 1e-3),
+    ("mG × 9.80665e-3 -> m/s^2", "mrad/s × 1e-3 -> rad/s", "mgauss × 1e-3 -> gauss"),
+)
+_KINDS: dict[str, _Kind] = {
+    "HIGHRES_IMU": _Kind(None, "time_usec", 1e-6, _SI, (1.0, 1.0, 1.0), ("none",) * 3),
+    "RAW_IMU": _Kind(None, "time_usec", 1e-6, ("counts",) * 3, (1.0, 1.0, 1.0), ("none",) * 3),
+    "SCALED_IMU": _SCALED,
+    "SCALED_IMU2": replace(_SCALED, instance=1),
+    "SCALED_IMU3": replace(_SCALED, instance=2),
+}
+_IMU_IDS = frozenset(
+    (
+        mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+        mavlink.MAVLINK_MSG_ID_RAW_IMU,
+        mavlink.MAVLINK_MSG_ID_SCALED_IMU,
+        mavlink.MAVLINK_MSG_ID_SCALED_IMU2,
+        mavlink.MAVLINK_MSG_ID_SCALED_IMU3,
+    )
+)
+_SENSORS = ("accel", "gyro", "mag")
+_FIELDS = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag")
+
+# Key of one message stream: (message type, instance, system id, component id).
+_Key = tuple[str, int, int, int]
+
+
+def _plausible_us(tusec: int) -> bool:
+    return _T_MIN_US <= tusec < _T_MAX_US
+
+
+def looks_like_tlog(path: Path) -> bool:
+    """True for a ``.tlog`` file, or one that starts with a plausible µs UNIX time and a MAVLink magic byte."""
+    path = Path(path)
+    if path.suffix.lower() == ".tlog":
+        return True
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(9)
+    except OSError:
+        return False
+    return len(head) == 9 and _plausible_us(struct.unpack(">Q", head[:8])[0]) and head[8] in (_MAGIC_V1, _MAGIC_V2)
+
+
+@dataclass
+class _Scan:
+    """What a pass over the file found."""
+
+    times: dict[_Key, list[float]] = field(default_factory=dict)
+    rows: dict[_Key, list[tuple[float, ...]]] = field(default_factory=dict)
+    found: Counter[str] = field(default_factory=Counter)  # message name -> valid records
+    bad_stretches: int = 0  # places where bytes were not a valid record (junk or corrupt packet)
+    bad_bytes: int = 0
+    truncated_bytes: int = 0  # an incomplete record at the end of the file
+
+
+class _Framer:
+    """Walks the records of a tlog held in memory, resynchronising after junk."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+        self.mav = mavlink.MAVLink(None)
+
+    def packet_at(self, pos: int) -> tuple[int, int] | None:
+        """(end offset, message id) when a whole record starts at ``pos``; None if none does.
+
+        Raises EOFError when a plausible record starts at ``pos`` but the file ends inside it.
+        """
+        data, at = self.data, pos + 8
+        if at >= len(data) or data[at] not in (_MAGIC_V1, _MAGIC_V2) or not self._plausible(pos):
+            return None
+        if at + (6 if data[at] == _MAGIC_V1 else 10) > len(data):
+            raise EOFError
+        if data[at] == _MAGIC_V1:
+            end, msgid = at + 6 + data[at + 1] + 2, data[at + 5]
+        else:
+            signed = 13 if data[at + 2] & mavlink.MAVLINK_IFLAG_SIGNED else 0
+            end = at + 10 + data[at + 1] + 2 + signed
+            msgid = data[at + 7] | data[at + 8] << 8 | data[at + 9] << 16
+        if end > len(data):
+            raise EOFError
+        return end, msgid
+
+    def _plausible(self, pos: int) -> bool:
+        return pos + 8 <= len(self.data) and _plausible_us(struct.unpack_from(">Q", self.data, pos)[0])
+
+    def crc_ok(self, pos: int, end: int, msgid: int) -> bool:
+        """Whether the packet's checksum is right (unknown message types cannot be checked: True)."""
+        kind = mavlink.mavlink_map.get(msgid)
+        if kind is None:
+            return True
+        data, at = self.data, pos + 8
+        trailer = 2 + (13 if data[at] == _MAGIC_V2 and data[at + 2] & mavlink.MAVLINK_IFLAG_SIGNED else 0)
+        crc = mavlink.x25crc(data[at + 1 : end - trailer])
+        crc.accumulate(bytes((kind.crc_extra,)))
+        return crc.crc == struct.unpack_from("<H", data, end - trailer)[0]
+
+    def decode(self, pos: int, end: int) -> Any | None:
+        """The pymavlink message of the record at ``pos``, or None when it does not decode."""
+        try:
+            msg = self.mav.decode(bytearray(self.data[pos + 8 : end]))
+        except Exception:  # pymavlink raises MAVError, struct.error, ... on corrupt packets
+            return None
+        return None if msg.get_type() == "BAD_DATA" else msg
+
+    def resync(self, pos: int) -> int | None:
+        """The next offset after ``pos`` where a checked record starts, or None."""
+        for match in _MAGIC.finditer(self.data, pos + 9):
+            start = match.start() - 8
+            try:
+                found = self.packet_at(start)
+            except EOFError:
+                return start
+            if found is not None and self.crc_ok(start, found[0], found[1]):
+                return start
+        return None
+
+
+def _scan(data: bytes) -> _Scan:
+    scan, framer = _Scan(), _Framer(data)
+    names: dict[int, str] = {}
+    pos = 0
+    while pos + _MIN_RECORD <= len(data):
+        cut = False
+        try:
+            found = framer.packet_at(pos)
+        except EOFError:  # the file ends inside this record, or its length byte is corrupt
+            found, cut = None, True
+        msg: Any = None
+        if found is not None:
+            end, msgid = found
+            if msgid in _IMU_IDS:
+                msg = framer.decode(pos, end)
+            elif framer.crc_ok(pos, end, msgid):
+                msg = True
+        if msg is None:
+            nxt = framer.resync(pos)
+            if nxt is None and cut:
+                scan.truncated_bytes = len(data) - pos
+                return scan
+            scan.bad_stretches += 1
+            scan.bad_bytes += (len(data) if nxt is None else nxt) - pos
+            if nxt is None:
+                return scan
+            pos = nxt
+            continue
+        if msg is True:
+            name = names.get(msgid)
+            if name is None:
+                kind = mavlink.mavlink_map.get(msgid)
+                name = names[msgid] = kind.msgname if kind is not None else f"UNKNOWN_{msgid}"
+            scan.found[name] += 1
+        else:
+            _add_imu(scan, msg)
+        pos = end
+    if pos < len(data):
+        scan.truncated_bytes = len(data) - pos
+    return scan
+
+
+def _add_imu(scan: _Scan, msg: Any) -> None:
+    name = msg.get_type()
+    kind = _KINDS[name]
+    scan.found[name] += 1
+    if kind.instance is not None:
+        instance = kind.instance
+    else:  # the class attribute ``id`` is the message id; only the field is the instance
+        instance = int(msg.id) if "id" in msg.get_fieldnames() else 0
+    key = (name, instance, msg.get_srcSystem(), msg.get_srcComponent())
+    if key not in scan.times:
+        scan.times[key], scan.rows[key] = [], []
+    scan.times[key].append(getattr(msg, kind.time_field) * kind.time_scale)
+    scan.rows[key].append(tuple(getattr(msg, f) for f in _FIELDS))
+
+
+def _increasing(t: np.ndarray) -> np.ndarray:
+    """Mask of samples later than every sample before them."""
+    keep = np.ones(len(t), dtype=bool)
+    if len(t) > 1:
+        keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
+    return keep
+
+
+def _streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
+    senders: dict[str, set[tuple[int, int]]] = {}
+    for name, _, sysid, compid in scan.times:
+        senders.setdefault(name, set()).add((sysid, compid))
+    order = list(_KINDS)
+    streams: list[Stream] = []
+    for key in sorted(scan.times, key=lambda k: (order.index(k[0]), k[1], k[2], k[3])):
+        name, instance, sysid, compid = key
+        kind = _KINDS[name]
+        t = np.asarray(scan.times[key], dtype=np.float64)
+        rows = np.asarray(scan.rows[key], dtype=np.float64).reshape(len(t), 9)
+        keep = _increasing(t)
+        source = name if len(senders[name]) == 1 else f"{name}[sys {sysid} comp {compid}]"
+        dropped = int(len(t) - keep.sum())
+        for i, sensor in enumerate(_SENSORS):
+            values = rows[keep, 3 * i : 3 * i + 3]
+            if kind.scales[i] != 1.0:
+                values = values * kind.scales[i]
+            streams.append(
+                Stream(sensor, instance, t[keep], values, kind.units[i], source, path, kind.conversions[i])
+            )
+            if dropped:
+                notes.append(
+                    f"{path}: {sensor}[{instance}] from {source}: dropped {dropped} of {len(t)} samples whose "
+                    f"{kind.time_field} did not increase (duplicates, or the clock went back, e.g. a reboot)"
+                )
+    return streams
+
+
+def _found_text(found: Counter[str]) -> str:
+    if not found:
+        return "no valid MAVLink record"
+    return ", ".join(f"{name}×{count}" for name, count in found.most_common())
+
+
+def read_tlog(path: Path) -> Dataset:
+    """Read the IMU streams (accel, gyro, mag) of a MAVLink telemetry log.
+
+    One stream per (message type, instance, sensor) and per sending system/component. Junk, corrupt
+    packets, a cut-off last record and samples whose time does not increase are dropped and noted.
+    Raises InputError when the file is missing, empty, unreadable or holds no IMU message.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "no such file", hint="check the path of the .tlog")
+    if path.is_dir():
+        raise InputError(path, "is a directory, not a telemetry log", hint="pass the .tlog file inside it")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(path, f"cannot be read ({exc.strerror or exc})", hint="check the file's permissions") from exc
+    if not data:
+        raise InputError(path, "file is empty", hint="the ground station saved nothing; " + _HINT)
+    try:
+        scan = _scan(data)
+    except Exception as exc:  # a corrupt file must end in an InputError, never a traceback
+        raise InputError(path, f"cannot be parsed as a MAVLink telemetry log ({exc})", hint=_HINT) from exc
+
+    if not scan.times:
+        looked = ", ".join(_KINDS)
+        if not scan.found:
+            raise InputError(
+                path,
+                f"not a MAVLink telemetry log: no valid record (8-byte µs timestamp + MAVLink packet) in {len(data)} bytes",
+                hint="pass a .tlog saved by a ground station (Mission Planner, QGroundControl, MAVProxy)",
+            )
+        raise InputError(path, f"no IMU message ({looked}); found {_found_text(scan.found)}", hint=_HINT)
+
+    notes: list[str] = []
+    if scan.bad_stretches:
+        notes.append(
+            f"{path}: dropped {scan.bad_stretches} stretch(es) of {scan.bad_bytes} bytes that were not valid "
+            "MAVLink records (junk or corrupt packets)"
+        )
+    if scan.truncated_bytes:
+        notes.append(f"{path}: the file ends inside a record; dropped its last {scan.truncated_bytes} bytes")
+    streams = _streams(path, scan, notes)
+    return Dataset(streams=streams, inputs=[InputFile.of(path, "tlog")], notes=notes)
