@@ -121,7 +121,7 @@ class AccelResult:
     residual_rms: float  # m/s^2, over the residuals of the solve
     residual_rms_before: float
     noise_sigma: float  # m/s^2 per sample
-    variance_factor: float  # a-posteriori, per sample or per interval mean, the larger; the covariance is scaled by it if > 1
+    variance_factor: float  # applied to the covariance: 1, or the a-posteriori factor where the 99% global test rejects
     sweep: list[SweepEntry]
     iterations: int
     converged: bool
@@ -216,19 +216,28 @@ def _rows(x: np.ndarray, intervals: StaticIntervals, mode: str, per_interval: in
     return rows, np.full(len(rows), sigma), group
 
 
-def _interval_variance_factor(residuals: np.ndarray, sigma: np.ndarray, group: np.ndarray, params: int) -> float:
+def chi2_quantile(p: float, k: int) -> float:
+    """Chi-square quantile (Wilson-Hilferty; within 1% for k >= 3 and 0.9 <= p <= 0.999)."""
+    z = {0.9: 1.2816, 0.95: 1.6449, 0.99: 2.3263, 0.999: 3.0902}[p]
+    return k * (1.0 - 2.0 / (9.0 * k) + z * np.sqrt(2.0 / (9.0 * k))) ** 3
+
+
+def _interval_variance_factor(
+    residuals: np.ndarray, sigma: np.ndarray, group: np.ndarray, params: int, kernel: RowKernel
+) -> float:
     """A-posteriori variance factor of the per-interval mean residuals.
 
     Per-sample residuals can be white within a pose while the poses disagree with each other
     (noise that is not white, temperature, nonlinearity): then the interval means scatter more
-    than sigma / sqrt(n) and the per-sample covariance would claim too much.
+    than sigma / sqrt(n) and the per-sample covariance would claim too much. With a robust
+    kernel the means are weighted by the kernel's weights, so rejected rows do not count.
     """
-    count = np.bincount(group)
-    if len(count) <= params:
+    w = kernel.weights(residuals / sigma) / sigma**2
+    wsum = np.bincount(group, weights=w)
+    if len(wsum) <= params:
         return 1.0
-    mean = np.bincount(group, weights=residuals) / count
-    sigma_mean = np.bincount(group, weights=sigma) / count / np.sqrt(count)
-    return float(np.sum((mean / sigma_mean) ** 2) / (len(count) - params))
+    mean = np.bincount(group, weights=w * residuals) / wsum
+    return float(np.sum(mean**2 * wsum) / (len(wsum) - params))
 
 
 def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver: Any) -> AccelResult:
@@ -281,14 +290,22 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
     assert best is not None
     cost, m, intervals, result, key, rows, theta, row_sigma, group = best
 
-    dof = len(rows) - int(mask.sum())
+    params = int(mask.sum())
+    dof = len(rows) - params
     if dof <= 0:
-        raise ObservabilityError(f"{stream.path}: {len(rows)} residuals for {int(mask.sum())} parameters")
-    variance_factor = 2.0 * result.final_error / dof
+        raise ObservabilityError(f"{stream.path}: {len(rows)} residuals for {params} parameters")
+    # Global test of the adjustment: scale the covariance by the a-posteriori variance factor
+    # only where the residuals say, at 99%, that the noise model claimed too much.
+    variance_factor = 1.0
+    tests = [(2.0 * result.final_error / dof, dof)]
     if accel.residual == "sample":
         residuals = gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)
-        variance_factor = max(variance_factor, _interval_variance_factor(residuals, row_sigma, group, int(mask.sum())))
-    cov_free = result.covariance(key) * max(1.0, variance_factor)
+        kernel = RowKernel(accel.robust.kernel, accel.robust.k)
+        tests.append((_interval_variance_factor(residuals, row_sigma, group, params, kernel), len(intervals) - params))
+    for factor, k in tests:
+        if k > 0 and factor * k > chi2_quantile(0.99, k):
+            variance_factor = max(variance_factor, factor)
+    cov_free = result.covariance(key) * variance_factor
     cov = np.zeros((MODEL.size, MODEL.size))
     cov[np.ix_(mask, mask)] = cov_free
     phys, phys_cov = prescale.compose(theta, cov)

@@ -78,7 +78,7 @@ class StaticDetector:
                 f"fewer than one detection window (static.window = {window:g} s, {2 * half + 1} samples)",
                 field="static.init_duration", hint="record a still period of 10-50 s first and set static.init_duration to it",
             )
-        if t[-1] - t[0] < 2 * init_duration:
+        if t[-1] - t[0] - init_duration < 5.0:
             raise InputError(
                 stream.path,
                 f"the recording lasts {t[-1] - t[0]:.1f} s, hardly more than its initial still period ({init_duration:g} s)",

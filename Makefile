@@ -1,0 +1,37 @@
+# make demo  - create .venv if missing, install calibgraph, calibrate the bundled real recording
+# make test  - install (with test extras) if needed, run the test suite
+# make bench - time the calibration against the reference implementation's numbers
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.calibgraph-installed
+SOURCES := pyproject.toml $(shell find calibgraph factors pipelines readers configs cpp -type f -not -path '*/__pycache__/*')
+DEMO_OUT ?= demo-out
+
+.PHONY: install demo test bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+$(STAMP): $(BIN)/python $(SOURCES)
+	$(BIN)/python -m pip install -q ".[test]"
+	@touch $@
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/calibgraph run configs/imu_intrinsics.yaml \
+	  --input accel=tests/data/xsens/xsens_acc.mat.gz \
+	  --set gravity=9.81744 --set static.init_duration=50 \
+	  --reference tests/data/xsens/factory_calibration.yaml \
+	  --out $(DEMO_OUT)
+
+test: $(STAMP)
+	$(BIN)/pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python bench/imu_intrinsics.py
+
+clean:
+	rm -rf build $(DEMO_OUT) $(STAMP)

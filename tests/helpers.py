@@ -1,0 +1,27 @@
+"""Shared test helpers: numerical derivatives, simulated sessions, the packaged paths."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+DATA = Path(__file__).resolve().parent / "data"
+ROOT = Path(__file__).resolve().parent.parent
+XSENS_ACC = DATA / "xsens" / "xsens_acc.mat.gz"
+XSENS_GYRO = DATA / "xsens" / "xsens_gyro.mat.gz"
+XSENS_FACTORY = DATA / "xsens" / "factory_calibration.yaml"
+XSENS_GRAVITY = 9.81744
+
+
+def numerical_jacobian(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """Central differences of f: R^n -> R^m, step scaled to each component."""
+    x = np.asarray(x, float)
+    cols = []
+    for i in range(len(x)):
+        step = h * max(1.0, abs(x[i]))
+        xp, xm = x.copy(), x.copy()
+        xp[i] += step
+        xm[i] -= step
+        cols.append((f(xp) - f(xm)) / (2.0 * step))
+    return np.column_stack(cols)

@@ -1,0 +1,44 @@
+"""calibgraph simulate: files, truth, and the tlog and table agreeing; a run on the tlog."""
+
+import numpy as np
+import yaml
+
+from calibgraph.cli import main
+from calibgraph.readers import TableOptions, read_input
+from calibgraph.simulate import SimulateConfig, simulate_session
+
+
+def test_simulated_session_is_physical():
+    cfg = SimulateConfig(seed=1, poses=12, init_duration=10, units="si")
+    s = simulate_session(cfg)
+    theta = s.truth["accelerometer"]
+    T, K, b = np.array(theta["T"]), np.array(theta["K"]), np.array(theta["b"])
+    calibrated = (s.accel - b) * K @ T.T
+    still = np.concatenate([np.flatnonzero((s.t >= a) & (s.t <= e)) for a, e in s.static])
+    # the true calibration maps still readings to gravity's norm, to the noise level
+    err = cfg.gravity - np.linalg.norm(calibrated[still], axis=1)
+    assert abs(err.mean()) < 1e-3 and 0.5 * 0.01 < err.std() < 2 * 0.01
+    assert len(s.static) == 12 and s.truth["max_rate_deg_s"] > 30
+
+
+def test_simulate_cli_writes_tlog_table_and_truth(tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["simulate", "--out", str(out), "--set", "poses=14", "--set", "init_duration=10", "-q"]) == 0
+    truth = yaml.safe_load((out / "truth.yaml").read_text())
+    assert truth["config"]["poses"] == 14 and len(truth["static_intervals"]) == 14
+    table = read_input(out / "session.txt")
+    tlog = read_input(out / "session.tlog")
+    a_table, a_tlog = table.get("accel"), tlog.get("accel")
+    assert a_table.count == a_tlog.count
+    np.testing.assert_allclose(a_tlog.values, a_table.values, rtol=1e-6, atol=1e-5)  # float32 in HIGHRES_IMU
+    np.testing.assert_allclose(a_tlog.t - a_tlog.t[0], a_table.t - a_table.t[0], atol=1e-6)
+    assert a_tlog.units == "m/s^2" and tlog.get("gyro").units == "rad/s"
+
+    res = tmp_path / "res"
+    assert main(["run", "imu_intrinsics", "--input", str(out / "session.tlog"), "--out", str(res),
+                 "--set", "static.init_duration=10", "-q"]) == 0
+    cal = yaml.safe_load((res / "calibration.yaml").read_text())
+    z = (np.array(cal["accelerometer"]["K"]) - truth["accelerometer"]["K"]) / np.array(cal["accelerometer"]["sigma"]["K"])
+    assert np.all(np.abs(z) < 3.5), z
+    assert cal["inputs"][0]["format"] == "tlog"
+    assert "K_x" in capsys.readouterr().out
