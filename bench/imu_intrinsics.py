@@ -1,0 +1,75 @@
+"""Time the IMU intrinsics calibration on the bundled Xsens recording, in process.
+
+    .venv/bin/python bench/imu_intrinsics.py [--repeat 15]
+
+Prints, for each stage, the median and best wall time, samples per second, and the ratio to the
+C++/Ceres reference implementation of the same method (imu_tk) on a 2-core machine. Reading the
+file is not timed (it is not part of the reference's step either).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+ACC = ROOT / "tests" / "data" / "xsens" / "xsens_acc.mat.gz"
+GRAVITY = 9.81744
+# imu_tk's accelerometer step (detection sweep included) on this recording, 2 cores
+REFERENCE_S = {"accelerometer (sweep included)": 0.25}
+REFERENCE_PROCESS_S = 0.6  # imu_tk's whole process on this recording
+
+
+def _time(fn, repeat: int) -> list[float]:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return times
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=15)
+    args = parser.parse_args()
+
+    from calibgraph.pipelines.imu_intrinsics import ImuIntrinsicsConfig
+    from calibgraph.pipelines.stages.accel_calibration import calibrate
+    from calibgraph.readers import TableOptions, read_input
+
+    stream = read_input(ACC, TableOptions(sensor="accel")).get("accel")
+    cfg = ImuIntrinsicsConfig(pipeline="imu_intrinsics", gravity=GRAVITY, static={"init_duration": 50})
+
+    def accel() -> None:
+        calibrate(stream, gravity=GRAVITY, static=cfg.static, accel=cfg.accelerometer, solver=cfg.solver)
+
+    accel()  # warm up imports and caches
+    stages = {"accelerometer (sweep included)": _time(accel, args.repeat)}
+    print(f"Xsens MTi recording: {stream.count} samples, {len(cfg.static.multipliers)} detector multipliers\n")
+    print(f"{'stage':34s} {'median s':>9s} {'best s':>8s} {'samples/s':>11s} {'reference s':>12s} {'ratio':>7s}")
+    ok = True
+    for name, times in stages.items():
+        med, best = statistics.median(times), min(times)
+        ref = REFERENCE_S[name]
+        ok &= med <= ref / 2
+        print(f"{name:34s} {med:9.4f} {best:8.4f} {stream.count / med:11.0f} {ref:12.3f} {med / ref:7.3f}")
+
+    exe = Path(sys.executable).parent / "calibgraph"
+    out = Path("/tmp") / "calibgraph-bench-out"
+    cmd = [str(exe), "run", "imu_intrinsics", "--input", f"accel={ACC}", "--out", str(out), "-q",
+           "--set", f"gravity={GRAVITY}", "--set", "static.init_duration=50", "--set", "report.plots=false"]
+    process = _time(lambda: subprocess.run(cmd, check=True, capture_output=True), 3)
+    med = statistics.median(process)
+    print(f"{'whole process, no plots':34s} {med:9.4f} {min(process):8.4f} {'':>11s} {REFERENCE_PROCESS_S:12.3f} "
+          f"{med / REFERENCE_PROCESS_S:7.3f}")
+    print("\ntarget: each stage at most half the reference (ratio <= 0.5):", "met" if ok else "NOT met")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

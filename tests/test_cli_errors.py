@@ -1,0 +1,271 @@
+"""``calibgraph run`` on bad input: one clear line on stderr, a non-zero exit, nothing written.
+
+Every failing case checks the same contract: the exit code is non-zero (and not 1, Python's code
+for an uncaught exception), stderr is exactly one line starting ``calibgraph: error:`` that names
+the file at fault (plus the line, field or key where relevant), no traceback, the ``--out``
+folder (and no partial folder beside it) exists afterwards, and the inputs are byte-identical.
+The runs use ``--quiet`` so that progress lines do not count; one test checks the error line
+without it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+IMU_CONFIG = REPO / "configs" / "imu_intrinsics.yaml"
+SIMULATE_CONFIG = REPO / "configs" / "simulate_imu.yaml"
+SHORT_RUN = ("--set", "static.init_duration=10")  # for the short_session fixture's recordings
+OUT = "out"
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass
+class Case:
+    """A bad run: its arguments (besides ``run CONFIG ... --out out -q``) and what the error must say."""
+
+    inputs: list[str]  # --input values, as typed (paths relative to the test's folder)
+    files: list[Path]  # the files whose bytes must not change
+    names: str  # the file the error must name, as given on the command line
+    expect: list[str] = field(default_factory=list)  # regexes the error line must match
+    overrides: list[str] = field(default_factory=list)  # --set values
+    config: Path = IMU_CONFIG
+
+
+def assert_clean_error(proc, cwd: Path, files: dict[Path, str], names: str, expect: list[str]) -> str:
+    """The shared contract of a refused run; returns the error line."""
+    assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout, proc.stderr
+    assert proc.returncode not in (0, 1), f"exit {proc.returncode}\n{proc.stderr}"
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, f"stderr is not one line:\n{proc.stderr}"
+    line = lines[0]
+    assert line.startswith("calibgraph: error: "), line
+    assert names in line, f"the error does not name {names}: {line}"
+    for pattern in expect:
+        assert re.search(pattern, line), f"{pattern!r} not in: {line}"
+    assert not (cwd / OUT).exists(), f"--out was created: {sorted(p.name for p in (cwd / OUT).iterdir())}"
+    partial = [p.name for p in cwd.iterdir() if p.name.startswith(f".{OUT}.")]
+    assert not partial, f"partial output left behind: {partial}"
+    for path, digest in files.items():
+        assert sha256(path) == digest, f"{path} was modified"
+    return line
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad inputs, built in the test's folder from the shared simulated session.
+
+
+def _lines(session: Path) -> list[str]:
+    """Lines of the simulated table: line 1 is the '# t ax ay az gx gy gz' comment, data from line 2."""
+    return (session / "session.txt").read_text().splitlines()
+
+
+def _write(path: Path, lines: list[str]) -> Path:
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _columns(lines: list[str], keep: int) -> list[str]:
+    return [" ".join(line.split()[:keep]) if not line.startswith("#") else line for line in lines]
+
+
+def case_empty(tmp: Path, session: Path) -> Case:
+    path = tmp / "empty.txt"
+    path.write_bytes(b"")
+    return Case(["accel=empty.txt"], [path], "empty.txt", [r"empty"])
+
+
+def case_nan_rows(tmp: Path, session: Path) -> Case:
+    lines = _lines(session)
+    for number in (101, 250):  # 1-based line numbers; the 4th token is az
+        tokens = lines[number - 1].split()
+        tokens[3] = "nan"
+        lines[number - 1] = " ".join(tokens)
+    path = _write(tmp / "nan.txt", lines)
+    return Case(["nan.txt"], [path], "nan.txt", [r"\bline 101\b", r"\baz\b", r"(?i)nan"])
+
+
+def case_time_not_increasing(tmp: Path, session: Path) -> Case:
+    lines = _lines(session)
+    lines[500], lines[501] = lines[501], lines[500]  # lines 501 and 502 swapped: time goes back at 502
+    path = _write(tmp / "unsorted.txt", lines)
+    return Case(["unsorted.txt"], [path], "unsorted.txt", [r"\bline 502\b", r"(?i)time|\bt\b"])
+
+
+def case_five_columns(tmp: Path, session: Path) -> Case:
+    path = _write(tmp / "five.txt", _columns(_lines(session), 5))
+    return Case(["five.txt"], [path], "five.txt", [r"\b5 columns\b", r"\b4\b.*\b7\b"])
+
+
+def case_ragged_line(tmp: Path, session: Path) -> Case:
+    lines = _columns(_lines(session), 4)
+    lines[300] = " ".join(lines[300].split()[:3])  # line 301 has 3 columns, the others 4
+    path = _write(tmp / "ragged.txt", lines)
+    return Case(["accel=ragged.txt"], [path], "ragged.txt", [r"\bline 301\b", r"\b3 columns\b", r"\b4\b"])
+
+
+def case_one_pose(tmp: Path, session: Path) -> Case:
+    from calibgraph.simulate import simulate_from_config
+
+    # Still for the whole 30 s: one static interval. (The recording must last at least twice
+    # static.init_duration, else the detector refuses it before counting intervals.)
+    simulate_from_config(SIMULATE_CONFIG, tmp / "still", ["poses=1", "init_duration=30", "outputs=[table]"])
+    path = tmp / "still" / "session.txt"
+    return Case(["still/session.txt"], [path], "still/session.txt",
+                [r"\b1 static interval", r"\b12\b[^;]*\bneeded\b"], overrides=list(SHORT_RUN[1::2]))
+
+
+def case_tlog_without_imu(tmp: Path, session: Path) -> Case:
+    from calibgraph.readers.mavlink_writer import new_mav, write_tlog
+
+    mav = new_mav()
+    path = tmp / "heartbeats.tlog"
+    write_tlog(path, [(1.7e9 + i, mav.heartbeat_encode(2, 3, 0, 0, 4)) for i in range(20)])
+    return Case(["heartbeats.tlog"], [path], "heartbeats.tlog", [r"no IMU message", r"HIGHRES_IMU", r"HEARTBEAT"])
+
+
+def case_sensor_not_named(tmp: Path, session: Path) -> Case:
+    path = _write(tmp / "acc.txt", _columns(_lines(session), 4))
+    return Case(["acc.txt"], [path], "acc.txt", [r"--input accel=\S*acc\.txt"])
+
+
+def case_time_in_ms(tmp: Path, session: Path) -> Case:
+    data = np.loadtxt(session / "session.txt")[:, :4]
+    data[:, 0] *= 1e3
+    path = tmp / "acc_ms.txt"
+    np.savetxt(path, data, fmt="%.10g")
+    return Case(["accel=acc_ms.txt"], [path], "acc_ms.txt", [r"millisecond", r"input\.time_scale"])
+
+
+def _planar_session(path: Path, rng: np.random.Generator) -> None:
+    """Poses rotated about the body x axis only: x never sees gravity. 10 s still start, 14 poses."""
+    rate, g = 100.0, 9.81
+    angles, held = [0.3], [10.0]
+    for k in range(1, 14):
+        angles.append(0.3 + k * 2 * np.pi / 14 + rng.uniform(-0.1, 0.1))
+        held.append(rng.uniform(2.0, 3.0))
+    profile: list[float] = []
+    for k, (angle, hold) in enumerate(zip(angles, held)):
+        if k:
+            s = (1 - np.cos(np.pi * np.arange(1, 101) / 100)) / 2  # 1 s smooth turn
+            profile.extend(angles[k - 1] + s * (angle - angles[k - 1]))
+        profile.extend([angle] * int(hold * rate))
+    a = np.asarray(profile)
+    # R = Rx(a): raw = R^T [0, 0, -g] = -g [0, sin a, cos a], plus white noise.
+    raw = -g * np.column_stack([np.zeros_like(a), np.sin(a), np.cos(a)]) + rng.normal(0.0, 0.01, (len(a), 3))
+    np.savetxt(path, np.column_stack([np.arange(len(a)) / rate, raw]), fmt="%.9g", header="t x y z")
+
+
+def case_planar_rotations(tmp: Path, session: Path) -> Case:
+    path = tmp / "planar.txt"
+    _planar_session(path, np.random.default_rng(5))
+    direction = r"\[\+1\.00, [+-]0\.00, [+-]0\.00\]"  # the body x axis
+    return Case(["accel=planar.txt"], [path], "planar.txt", [direction, r"observ"], overrides=list(SHORT_RUN[1::2]))
+
+
+def case_missing_file(tmp: Path, session: Path) -> Case:
+    return Case(["accel=missing.txt"], [], "missing.txt", [r"no such file"])
+
+
+def _session_case(session: Path, expect: list[str], overrides: list[str], config: Path = IMU_CONFIG) -> Case:
+    """A config error on the good session: the error names the config file."""
+    table = session / "session.txt"
+    return Case([str(table)], [table, config], str(config), expect, [*SHORT_RUN[1::2], *overrides], config)
+
+
+def case_unknown_key(tmp: Path, session: Path) -> Case:
+    allowed = r"init_duration.*window.*min_intervals"
+    return _session_case(session, [r"static\.windw", r"unknown", allowed], ["static.windw=1"])
+
+
+def case_bad_value(tmp: Path, session: Path) -> Case:
+    return _session_case(session, [r"static\.window", r"-1\b", r"greater than 0|> ?0"], ["static.window=-1"])
+
+
+def case_gravity_units(tmp: Path, session: Path) -> Case:
+    return _session_case(session, [r"\bgravity\b", r"\b981\b", r"m/s\^2"], ["gravity=981"])
+
+
+def case_unknown_pipeline(tmp: Path, session: Path) -> Case:
+    config = tmp / "extrinsics.yaml"
+    raw = yaml.safe_load(IMU_CONFIG.read_text())
+    raw["pipeline"] = "imu_extrinsics"
+    config.write_text(yaml.safe_dump(raw))
+    return _session_case(session, [r"\bpipeline\b", r"imu_extrinsics", r"imu_intrinsics"], [], config)
+
+
+CASES: dict[str, Callable[[Path, Path], Case]] = {
+    name.removeprefix("case_"): fn for name, fn in dict(globals()).items() if name.startswith("case_")
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_bad_input_is_one_clear_line(name: str, tmp_path: Path, short_session: Path, run_calibgraph) -> None:
+    case = CASES[name](tmp_path, short_session)
+    files = {f: sha256(f) for f in case.files}
+    args = ["run", case.config, *[a for i in case.inputs for a in ("--input", i)], "--out", OUT, "--quiet"]
+    args += [a for s in case.overrides for a in ("--set", s)]
+    proc = run_calibgraph(args, tmp_path)
+    assert_clean_error(proc, tmp_path, files, case.names, case.expect)
+
+
+def test_error_is_last_line_without_quiet(tmp_path: Path, run_calibgraph) -> None:
+    """Without --quiet progress lines come first; the error is still the one last line."""
+    case = case_one_pose(tmp_path, tmp_path)
+    files = {f: sha256(f) for f in case.files}
+    proc = run_calibgraph(["run", IMU_CONFIG, "--input", *case.inputs, "--out", OUT, *SHORT_RUN], tmp_path)
+    assert "Traceback" not in proc.stderr and proc.returncode not in (0, 1), proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert [line for line in lines if "error" in line.lower()] == lines[-1:], proc.stderr
+    assert lines[-1].startswith("calibgraph: error: ") and case.names in lines[-1]
+    assert not (tmp_path / OUT).exists()
+    assert all(sha256(f) == d for f, d in files.items())
+
+
+def test_existing_folder_is_refused_and_untouched(tmp_path: Path, short_session: Path, run_calibgraph) -> None:
+    table = short_session / "session.txt"
+    before = sha256(table)
+    out = tmp_path / OUT
+    (out / "sub").mkdir(parents=True)
+    (out / "notes.txt").write_text("my notes\n")
+    (out / "sub" / "data.csv").write_text("1,2,3\n")
+    proc = run_calibgraph(["run", IMU_CONFIG, "--input", table, "--out", OUT, "--quiet", *SHORT_RUN], tmp_path)
+    assert "Traceback" not in proc.stderr and proc.returncode not in (0, 1), proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("calibgraph: error: "), proc.stderr
+    assert OUT in lines[0] and "not empty" in lines[0], lines[0]
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == ["notes.txt", "sub", "sub/data.csv"]
+    assert (out / "notes.txt").read_text() == "my notes\n" and (out / "sub" / "data.csv").read_text() == "1,2,3\n"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(f".{OUT}.")]
+    assert sha256(table) == before
+
+
+def test_valid_session_writes_results(tmp_path: Path, short_session: Path, run_calibgraph) -> None:
+    table = short_session / "session.txt"
+    before = sha256(table)
+    proc = run_calibgraph(["run", IMU_CONFIG, "--input", table, "--out", OUT, "--quiet", *SHORT_RUN], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and "error" not in proc.stderr.lower(), proc.stderr
+    out = tmp_path / OUT
+    assert (out / "calibration.yaml").is_file() and (out / "report.html").is_file()
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert pngs, sorted(p.name for p in out.iterdir())
+    html = (out / "report.html").read_text()
+    assert all(name in html for name in pngs), "report.html does not show every plot"
+    result = yaml.safe_load((out / "calibration.yaml").read_text())
+    truth = yaml.safe_load((short_session / "truth.yaml").read_text())
+    np.testing.assert_allclose(result["accelerometer"]["K"], truth["accelerometer"]["K"], atol=2e-3)
+    np.testing.assert_allclose(result["accelerometer"]["b"], truth["accelerometer"]["b"], atol=2e-2)
+    assert result["inputs"][0]["sha256"] == before == sha256(table)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(f".{OUT}.")]
