@@ -96,12 +96,15 @@ def simulate_session(cfg: SimulateConfig) -> Session:
     for _ in range(cfg.poses - 1):
         target = random_rotation(rng)
         phi = log_so3(R.T @ target)
-        duration = rng.uniform(*cfg.motion_duration)
-        n = max(2, int(round(duration / dt)))
-        tau = (np.arange(1, n + 1)) / n
-        s = (1.0 - np.cos(np.pi * tau)) / 2.0
-        sdot = np.pi / (2.0 * duration) * np.sin(np.pi * tau)
-        for sk, sd in zip(s, sdot):
+        n = max(2, int(round(rng.uniform(*cfg.motion_duration) / dt)))
+        # The turn about the fixed body axis phi: its rate, sampled at the n steps, is linear
+        # between samples (what the calibration's integrator assumes), and the angle is the exact
+        # integral of that rate, scaled so that the turn ends on the target.
+        tau = np.arange(n + 1) / n
+        sdot = np.sin(np.pi * tau)
+        s_of_t = np.concatenate([[0.0], np.cumsum((sdot[1:] + sdot[:-1]) / 2.0)]) * dt
+        sdot, s_of_t = sdot / s_of_t[-1], s_of_t / s_of_t[-1]
+        for sk, sd in zip(s_of_t[1:], sdot[1:]):
             rotations.append(R @ exp_so3(sk * phi))
             rates.append(sd * phi)  # rotation about a fixed body axis: body rate = s' phi
         R = R @ exp_so3(phi)

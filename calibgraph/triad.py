@@ -74,6 +74,15 @@ class TriadModel:
     def names(self) -> tuple[str, ...]:
         return self.misalignment_names + ("K_x", "K_y", "K_z", "b_x", "b_y", "b_z")
 
+    def group_mask(self, groups) -> np.ndarray:
+        """Boolean mask of theta for parameter groups among "T", "K", "b"."""
+        spans = {"T": (0, self.m), "K": (self.m, self.m + 3), "b": (self.m + 3, self.m + 6)}
+        mask = np.zeros(self.size, bool)
+        for group in groups:
+            lo, hi = spans[group]
+            mask[lo:hi] = True
+        return mask
+
     def identity(self) -> np.ndarray:
         theta = np.zeros(self.size)
         theta[self.m : self.m + 3] = 1.0
@@ -94,6 +103,25 @@ class TriadModel:
     def apply(self, theta: np.ndarray, raw: np.ndarray) -> np.ndarray:
         """Calibrated readings ``T K (raw - b)`` of raw (N, 3)."""
         return ((raw - self.b(theta)) * self.K(theta)) @ self.T(theta).T
+
+    def apply_jacobian(self, theta: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Calibrated readings v = T K (raw - b) (N, 3) and dv/dtheta (N, 3, m + 6)."""
+        T, K = self.T(theta), self.K(theta)
+        d = raw - self.b(theta)
+        scaled = d * K
+        jac = np.empty((len(d), 3, self.size))
+        jac[:, :, : self.m] = np.einsum("kij,nj->nik", self.basis, scaled)
+        jac[:, :, self.m : self.m + 3] = T[None, :, :] * d[:, None, :]
+        jac[:, :, self.m + 3 :] = -T[None, :, :] * K[None, None, :]
+        return scaled @ T.T, jac
+
+    def direction_jacobian(self, theta: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unit vectors u = v / |v| of the calibrated readings v, and du/dtheta (N, 3, m + 6)."""
+        v, dv = self.apply_jacobian(theta, raw)
+        norm = np.linalg.norm(v, axis=1)
+        u = v / norm[:, None]
+        proj = (np.eye(3)[None] - u[:, :, None] * u[:, None, :]) / norm[:, None, None]
+        return u, proj @ dv
 
     def misalignment_from_T(self, T: np.ndarray) -> np.ndarray:
         """The p of a T that has this structure (least squares over the basis)."""

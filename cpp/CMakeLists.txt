@@ -24,7 +24,8 @@ find_package(Eigen3 3.3 CONFIG REQUIRED)
 nanobind_add_module(_core NB_STATIC
   src/module.cpp
   src/static_detector.cpp
-  src/triad_norm.cpp)
+  src/triad_norm.cpp
+  src/gyro_integration.cpp)
 target_include_directories(_core PRIVATE src)
 target_link_libraries(_core PRIVATE Eigen3::Eigen)
 target_compile_options(_core PRIVATE -O2)

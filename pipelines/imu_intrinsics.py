@@ -1,4 +1,5 @@
-"""IMU intrinsics: accelerometer misalignment, scale and bias from a multi-pose static session.
+"""IMU intrinsics: accelerometer and gyroscope misalignment, scale and bias from a multi-pose
+static session, sequentially and then jointly.
 
 Tedaldi, Pretto, Menegatti, "A Robust and Easy to Implement Method for IMU Calibration without
 External Equipments", ICRA 2014. Config: ``configs/imu_intrinsics.yaml`` documents every key.
@@ -19,8 +20,8 @@ from calibgraph.config import (
 )
 from calibgraph.output import dump_yaml
 from calibgraph.pipelines.base import Context, Pipeline, ReportSection
-from calibgraph.pipelines.stages import accel_calibration
-from calibgraph.pipelines.stages.report import accel_report, write_html
+from calibgraph.pipelines.stages import accel_calibration, gyro_calibration, imu_joint
+from calibgraph.pipelines.stages.report import accel_report, gyro_report, write_html
 
 log = logging.getLogger("calibgraph")
 
@@ -28,7 +29,8 @@ MODEL_TEXT = (
     "calibrated = T K (raw - b): subtract the bias b from the raw reading, multiply each axis by "
     "its scale (the diagonal of K), then correct the axes' misalignment with T. The accelerometer's "
     "T is upper triangular with unit diagonal, [[1, -alpha_yz, alpha_zy], [0, 1, -alpha_zx], [0, 0, 1]]: "
-    "its axes define the body frame (FRD). sigma holds the 1-sigma uncertainty of each entry."
+    "its axes define the body frame (FRD). The gyroscope's T is general with unit diagonal (it maps the "
+    "gyroscope's axes into that body frame). sigma holds the 1-sigma uncertainty of each entry."
 )
 
 
@@ -69,6 +71,26 @@ class AccelerometerConfig(Strict):
         return value
 
 
+class GyroscopeConfig(Strict):
+    calibrate: Union[Literal["auto"], bool] = "auto"
+    bias: Literal["estimate", "init_mean"] = "estimate"
+    noise_sigma: Union[Literal["auto"], float] = "auto"
+    free: list[Literal["T", "K", "b"]] = Field(default_factory=lambda: ["T", "K", "b"])
+    min_pairs: int = Field(8, ge=1)
+    factors: list[FactorEntry] = Field(default_factory=list)
+
+    @field_validator("noise_sigma")
+    @classmethod
+    def _sigma(cls, value):
+        if value != "auto" and not value > 0:
+            raise ValueError("noise_sigma must be 'auto' or a number > 0 (rad/s per sample)")
+        return value
+
+
+class JointConfig(Strict):
+    enabled: bool = True
+
+
 class ReportConfig(Strict):
     plots: bool = True
 
@@ -79,6 +101,8 @@ class ImuIntrinsicsConfig(Strict):
     input: InputConfig = Field(default_factory=InputConfig)
     static: StaticConfig = Field(default_factory=StaticConfig)
     accelerometer: AccelerometerConfig = Field(default_factory=AccelerometerConfig)
+    gyroscope: GyroscopeConfig = Field(default_factory=GyroscopeConfig)
+    joint: JointConfig = Field(default_factory=JointConfig)
     solver: SolverConfig = Field(default_factory=SolverConfig)
     report: ReportConfig = Field(default_factory=ReportConfig)
 
@@ -105,19 +129,75 @@ class AccelerometerStage:
         ctx.results["accel_stream"] = stream
 
 
-def accelerometer_yaml(result: accel_calibration.AccelResult, units: str) -> dict:
-    names = accel_calibration.MODEL.names
+class GyroscopeStage:
+    name = "gyroscope calibration"
+
+    def run(self, ctx: Context) -> None:
+        cfg: ImuIntrinsicsConfig = ctx.config  # type: ignore[assignment]
+        wanted = cfg.gyroscope.calibrate
+        if wanted is False:
+            return
+        if "gyro" not in ctx.dataset.sensors():
+            if wanted is True:
+                ctx.dataset.get("gyro")  # raises the clear error
+            log.info("  no gyroscope input: skipped (give --input gyro=PATH, or a 7-column table)")
+            return
+        ctx.results["gyro_stream"] = ctx.dataset.get("gyro")
+        ctx.results["gyroscope"] = gyro_calibration.calibrate(
+            ctx.results["gyro_stream"], ctx.results["accel_stream"], ctx.results["accelerometer"],
+            static=cfg.static, cfg=cfg.gyroscope, solver=cfg.solver,
+        )
+
+
+class JointStage:
+    name = "joint refinement"
+
+    def run(self, ctx: Context) -> None:
+        cfg: ImuIntrinsicsConfig = ctx.config  # type: ignore[assignment]
+        if not cfg.joint.enabled or "gyroscope" not in ctx.results:
+            return
+        joint = imu_joint.refine(ctx.results["accel_stream"], ctx.results["accelerometer"], ctx.results["gyroscope"],
+                                 solver=cfg.solver)
+        ctx.results["sequential"] = {"accelerometer": ctx.results["accelerometer"], "gyroscope": ctx.results["gyroscope"]}
+        ctx.results["accelerometer"], ctx.results["gyroscope"] = joint.accel, joint.gyro
+        ctx.results["joint"] = joint
+
+
+def _triad_yaml(result, names, sigma_T, units: dict) -> dict:
     s = result.sigma
+    m = len(names) - 6
     return {
         "T": _mat(result.T),
         "K": _vec(result.K),
         "b": _vec(result.b),
-        "sigma": {"T": _mat(result.sigma_T()), "K": _vec(s[3:6]), "b": _vec(s[6:9])},
+        "sigma": {"T": _mat(sigma_T), "K": _vec(s[m : m + 3]), "b": _vec(s[m + 3 :])},
+        "misalignment": {n: float(v) for n, v in zip(names[:m], result.theta[:m])},
+        "covariance": {"order": list(names), "matrix": _mat(result.cov)},
+        "units": units,
+    }
+
+
+def gyroscope_yaml(result: gyro_calibration.GyroResult, units: str) -> dict:
+    data = _triad_yaml(result, gyro_calibration.MODEL.names, result.sigma_T(),
+                       {"raw": units, "calibrated": "rad/s", "K": f"rad/s per {units}", "b": units, "T": "1"})
+    data.update({
+        "residual_rms_deg": result.residual_rms_deg,
+        "residual_rms_deg_before": float(np.sqrt(np.mean(result.angles_before_deg**2))),
+        "pairs": int(len(result.pairs.begin)),
+        "dropped_pairs": list(result.pairs.dropped),
+        "noise_sigma": float(result.noise_sigma),
+        "variance_factor": float(result.variance_factor),
+        "solver": {"iterations": result.iterations, "converged": bool(result.converged)},
+    })
+    return data
+
+
+def accelerometer_yaml(result: accel_calibration.AccelResult, units: str) -> dict:
+    data = _triad_yaml(result, accel_calibration.MODEL.names, result.sigma_T(),
+                       {"raw": units, "calibrated": "m/s^2", "K": f"m/s^2 per {units}", "b": units, "T": "1"})
+    data.update({
         "residual_rms": float(result.residual_rms),
         "residual_rms_before": float(result.residual_rms_before),
-        "misalignment": {n: float(v) for n, v in zip(names[:3], result.theta[:3])},
-        "covariance": {"order": list(names), "matrix": _mat(result.cov)},
-        "units": {"raw": units, "calibrated": "m/s^2", "K": f"m/s^2 per {units}", "b": units, "T": "1"},
         "gravity": float(result.gravity),
         "residual": result.residual_mode,
         "noise_sigma": float(result.noise_sigma),
@@ -129,7 +209,8 @@ def accelerometer_yaml(result: accel_calibration.AccelResult, units: str) -> dic
             for e in result.sweep
         ],
         "solver": {"iterations": result.iterations, "converged": bool(result.converged)},
-    }
+    })
+    return data
 
 
 class CalibrationFileStage:
@@ -139,13 +220,30 @@ class CalibrationFileStage:
         result = ctx.results["accelerometer"]
         stream = ctx.results["accel_stream"]
         units = stream.units if stream.units != "as recorded" else result.prescale.units
+        sensors = {"accelerometer": accelerometer_yaml(result, units)}
+        if "gyroscope" in ctx.results:
+            gyro, gstream = ctx.results["gyroscope"], ctx.results["gyro_stream"]
+            sensors["gyroscope"] = gyroscope_yaml(gyro, gstream.units if gstream.units != "as recorded" else gyro.prescale.units)
+        if "joint" in ctx.results:
+            joint = ctx.results["joint"]
+            seq = ctx.results["sequential"]
+            sensors["estimation"] = "joint (one graph over both sensors; the sequential stages gave the start)"
+            if joint.differs:
+                sensors["sequential"] = {
+                    "note": "the sequential results, shown because they differ from the joint ones by more than their sigmas",
+                    "differs": joint.differs,
+                    "accelerometer": {k: v for k, v in accelerometer_yaml(seq["accelerometer"], units).items()
+                                      if k in ("T", "K", "b", "sigma")},
+                    "gyroscope": {k: v for k, v in gyroscope_yaml(seq["gyroscope"], "raw").items()
+                                  if k in ("T", "K", "b", "sigma")},
+                }
         data = {
             "calibgraph": calibgraph.__version__,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "model": MODEL_TEXT,
             "frames": "body FRD (the accelerometer's axes), world NED",
             "static_intervals": len(result.intervals),
-            "accelerometer": accelerometer_yaml(result, units),
+            **sensors,
             "inputs": [{"path": str(f.path), "sha256": f.sha256, "format": f.format} for f in ctx.dataset.inputs],
             "streams": [s.describe() for s in ctx.dataset.streams],
             "notes": list(ctx.dataset.notes),
@@ -164,14 +262,18 @@ class ReportStage:
         cfg: ImuIntrinsicsConfig = ctx.config  # type: ignore[assignment]
         if cfg.report.plots:
             ctx.report.append(accel_report(ctx.out, ctx.results["accel_stream"], ctx.results["accelerometer"], ctx.reference))
+            if "gyroscope" in ctx.results:
+                ctx.report.append(gyro_report(ctx.out, ctx.results["gyro_stream"], ctx.results["accel_stream"],
+                                              ctx.results["accelerometer"], ctx.results["gyroscope"], ctx.reference,
+                                              ctx.results.get("joint")))
         write_html(ctx.out / "report.html", "IMU intrinsics", ctx.results["calibration"], ctx.report)
 
 
 PIPELINE = Pipeline(
     name="imu_intrinsics",
-    description="accelerometer T_a, K_a, b_a from a multi-pose static session (Tedaldi et al., ICRA 2014)",
+    description="accelerometer and gyroscope intrinsics from a multi-pose static session (Tedaldi et al., ICRA 2014)",
     config_model=ImuIntrinsicsConfig,
-    stages=(AccelerometerStage(), CalibrationFileStage(), ReportStage()),
+    stages=(AccelerometerStage(), GyroscopeStage(), JointStage(), CalibrationFileStage(), ReportStage()),
     sensors=("accel", "gyro"),
 )
 

@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "gyro_integration.h"
 #include "static_detector.h"
 #include "triad_norm.h"
 
@@ -17,6 +18,8 @@ using Array2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::
 using Array3 = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
 using Out1 = nb::ndarray<nb::numpy, double, nb::ndim<1>>;
 using Out2 = nb::ndarray<nb::numpy, double, nb::ndim<2>>;
+using Out3 = nb::ndarray<nb::numpy, double, nb::ndim<3>>;
+using Index1 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 namespace {
 
@@ -34,6 +37,12 @@ Out2 new_out2(std::size_t n, std::size_t m) {
   double* data = new double[n * m > 0 ? n * m : 1];
   nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<double*>(p); });
   return Out2(data, {n, m}, owner);
+}
+
+Out3 new_out3(std::size_t a, std::size_t b, std::size_t c) {
+  double* data = new double[a * b * c > 0 ? a * b * c : 1];
+  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+  return Out3(data, {a, b, c}, owner);
 }
 
 }  // namespace
@@ -78,4 +87,58 @@ NB_MODULE(_core, mod) {
       },
       "x"_a, "theta"_a, "basis"_a, "g"_a, "inv_sigma"_a, "jacobian"_a = true,
       "Residuals w_i (g - ||T K (x_i - b)||) and their Jacobian with respect to theta.");
+
+  mod.def(
+      "gyro_pair_residuals",
+      [](Array1 t, Array2 raw, Index1 begin, Index1 end, Array2 u0, Array2 u1, Array1 theta, Array3 basis,
+         bool jacobian) {
+        const std::size_t n = t.shape(0), pairs = begin.shape(0), m = basis.shape(0);
+        require(raw.shape(0) == n && raw.shape(1) == 3, "raw must have shape (N, 3) with N = len(t)");
+        require(end.shape(0) == pairs, "begin and end must have the same length");
+        require(u0.shape(0) == pairs && u0.shape(1) == 3 && u1.shape(0) == pairs && u1.shape(1) == 3,
+                "u0 and u1 must have shape (P, 3)");
+        require(basis.shape(1) == 3 && basis.shape(2) == 3, "basis must have shape (m, 3, 3)");
+        require(theta.shape(0) == m + 6 && m + 6 <= 12, "theta must have m + 6 <= 12 entries");
+        for (std::size_t p = 0; p < pairs; ++p)
+          require(begin.data()[p] >= 0 && begin.data()[p] < end.data()[p] &&
+                      static_cast<std::size_t>(end.data()[p]) < n,
+                  "need 0 <= begin[p] < end[p] < N for every pair");
+        Out2 r = new_out2(pairs, 3);
+        Out3 rot = new_out3(pairs, 3, 3);
+        if (!jacobian) {
+          {
+            nb::gil_scoped_release release;
+            calibgraph::gyro_pair_residuals(t.data(), raw.data(), begin.data(), end.data(), pairs, u0.data(),
+                                            u1.data(), theta.data(), basis.data(), m, r.data(), nullptr,
+                                            rot.data());
+          }
+          return nb::make_tuple(r, nb::none(), rot);
+        }
+        Out3 jac = new_out3(pairs, 3, m + 6);
+        {
+          nb::gil_scoped_release release;
+          calibgraph::gyro_pair_residuals(t.data(), raw.data(), begin.data(), end.data(), pairs, u0.data(),
+                                          u1.data(), theta.data(), basis.data(), m, r.data(), jac.data(),
+                                          rot.data());
+        }
+        return nb::make_tuple(r, jac, rot);
+      },
+      "t"_a, "raw"_a, "begin"_a, "end"_a, "u0"_a, "u1"_a, "theta"_a, "basis"_a, "jacobian"_a = true,
+      "Residuals R(q)^T u0 - u1 of each pair (P, 3), their exact Jacobian (P, 3, m + 6), and R(q) (P, 3, 3).");
+
+  mod.def(
+      "integrate_attitude",
+      [](Array1 t, Array2 raw, Array1 theta, Array3 basis) {
+        const std::size_t n = t.shape(0), m = basis.shape(0);
+        require(raw.shape(0) == n && raw.shape(1) == 3, "raw must have shape (N, 3) with N = len(t)");
+        require(n >= 1, "need at least one sample");
+        require(theta.shape(0) == m + 6, "theta must have m + 6 entries");
+        Out2 q = new_out2(n, 4);
+        {
+          nb::gil_scoped_release release;
+          calibgraph::integrate_attitude(t.data(), raw.data(), n, theta.data(), basis.data(), m, q.data());
+        }
+        return q;
+      },
+      "t"_a, "raw"_a, "theta"_a, "basis"_a, "Quaternions [w, x, y, z] (N, 4) of the integrated calibrated rate.");
 }

@@ -33,7 +33,6 @@ log = logging.getLogger(__name__)
 
 VARIABLE = "accel.intrinsics"
 MODEL = TriadModel("upper")
-GROUPS = {"T": slice(0, 3), "K": slice(3, 6), "b": slice(6, 9)}
 
 
 @dataclass(frozen=True)
@@ -128,6 +127,11 @@ class AccelResult:
     residual_mode: str
     gravity: float
     detector: StaticDetector
+    state: np.ndarray  # the solver's variable: free components of theta over the prescaled reading
+    mask: np.ndarray  # which components of theta are free
+    rows: np.ndarray  # the factor's rows (prescaled) and their sigmas, for a joint graph
+    row_sigma: np.ndarray
+    kernel: RowKernel
 
     @property
     def T(self) -> np.ndarray:
@@ -152,31 +156,32 @@ class AccelResult:
         return MODEL.apply(self.theta, raw)
 
 
-def _free_mask(free: Sequence[str]) -> np.ndarray:
-    mask = np.zeros(MODEL.size, bool)
-    for group in free:
-        mask[GROUPS[group]] = True
+def free_mask(model: TriadModel, free: Sequence[str], section: str) -> np.ndarray:
+    mask = model.group_mask(free)
     if not mask.any():
-        raise ConfigError("accelerometer.free is empty: name at least one of T, K, b")
+        raise ConfigError(f"{section}.free is empty: name at least one of T, K, b")
     return mask
 
 
-def _extra_factors(entries: Sequence[Any], binding: Binding) -> list[gtsam.NonlinearFactor]:
+def extra_factors(entries: Sequence[Any], bindings: dict[str, Binding], section: str) -> list[gtsam.NonlinearFactor]:
+    """The config's extra factors, each role bound to a variable by name (default: the first)."""
     factors = []
+    default = next(iter(bindings))
     for i, entry in enumerate(entries):
         cls = get_factor(entry.name)
-        bindings = {}
+        bound = {}
         for variable in cls.variables:
-            target = entry.variables.get(variable.role, VARIABLE)
-            if target != VARIABLE:
+            target = entry.variables.get(variable.role, default)
+            if target not in bindings:
                 raise ConfigError(
-                    f"accelerometer.factors[{i}].variables.{variable.role} = {target!r}: this stage has only '{VARIABLE}'"
+                    f"{section}.factors[{i}].variables.{variable.role} = {target!r}: "
+                    f"this stage has: {', '.join(bindings)}"
                 )
-            bindings[variable.role] = binding
+            bound[variable.role] = bindings[target]
         try:
-            factors.append(cls.from_config(bindings, entry.params).gtsam_factor())
+            factors.append(cls.from_config(bound, entry.params).gtsam_factor())
         except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(f"accelerometer.factors[{i}] ({entry.name}): bad params {entry.params}: {exc}") from None
+            raise ConfigError(f"{section}.factors[{i}] ({entry.name}): bad params {entry.params}: {exc}") from None
     return factors
 
 
@@ -196,7 +201,7 @@ def _solve(rows: np.ndarray, sigma: np.ndarray, g: float, cfg: Any, solver: Any,
     graph = gtsam.NonlinearFactorGraph()
     graph.add(factor.gtsam_factor())
     binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask])
-    for extra in _extra_factors(cfg.factors, binding):
+    for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "accelerometer"):
         graph.add(extra)
     values = gtsam.Values()
     values.insert(key, fixed[mask])
@@ -220,6 +225,16 @@ def chi2_quantile(p: float, k: int) -> float:
     """Chi-square quantile (Wilson-Hilferty; within 1% for k >= 3 and 0.9 <= p <= 0.999)."""
     z = {0.9: 1.2816, 0.95: 1.6449, 0.99: 2.3263, 0.999: 3.0902}[p]
     return k * (1.0 - 2.0 / (9.0 * k) + z * np.sqrt(2.0 / (9.0 * k))) ** 3
+
+
+def global_test(tests: Sequence[tuple[float, int]]) -> float:
+    """The factor to scale a covariance by: the largest a-posteriori variance factor among
+    ``(factor, dof)`` pairs that the 99% chi-square test rejects, else 1."""
+    scale = 1.0
+    for factor, k in tests:
+        if k > 0 and factor * k > chi2_quantile(0.99, k):
+            scale = max(scale, factor)
+    return scale
 
 
 def _interval_variance_factor(
@@ -265,7 +280,7 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
 
     init_norm = np.linalg.norm(x[: detector.init_end], axis=1)
     sigma = float(accel.noise_sigma) if accel.noise_sigma != "auto" else float(np.std(init_norm, ddof=1))
-    mask = _free_mask(accel.free)
+    mask = free_mask(MODEL, accel.free, "accelerometer")
     log.info("accelerometer: %d samples, raw units look like %s; noise %.3g m/s^2 per sample",
              stream.count, prescale.units, sigma)
 
@@ -296,15 +311,12 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
         raise ObservabilityError(f"{stream.path}: {len(rows)} residuals for {params} parameters")
     # Global test of the adjustment: scale the covariance by the a-posteriori variance factor
     # only where the residuals say, at 99%, that the noise model claimed too much.
-    variance_factor = 1.0
     tests = [(2.0 * result.final_error / dof, dof)]
     if accel.residual == "sample":
         residuals = gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)
         kernel = RowKernel(accel.robust.kernel, accel.robust.k)
         tests.append((_interval_variance_factor(residuals, row_sigma, group, params, kernel), len(intervals) - params))
-    for factor, k in tests:
-        if k > 0 and factor * k > chi2_quantile(0.99, k):
-            variance_factor = max(variance_factor, factor)
+    variance_factor = global_test(tests)
     cov_free = result.covariance(key) * variance_factor
     cov = np.zeros((MODEL.size, MODEL.size))
     cov[np.ix_(mask, mask)] = cov_free
@@ -315,4 +327,5 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
     return AccelResult(
         phys, phys_cov, prescale, intervals, after, before, sigma, variance_factor, sweep,
         result.iterations, result.converged, accel.residual, gravity, detector,
+        theta[mask], mask, rows, row_sigma, RowKernel(accel.robust.kernel, accel.robust.k),
     )

@@ -91,18 +91,13 @@ def accel_report(out: Path, stream: Stream, result, reference: dict | None) -> R
     plot_static_intervals(out / "static_intervals.png", stream, result)
     plot_norm_error(out / "gravity_norm_error.png", stream, result)
     plot_sweep(out / "detection_sweep.png", result)
-    rows = parameter_rows(result, reference)
-    head = "<tr><th>parameter</th><th>value</th><th>1σ</th>" + ("<th>reference</th>" if reference else "") + "</tr>"
-    body = "".join(
-        "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row[: 4 if reference else 3]) + "</tr>" for row in rows
-    )
     text = (
         f"<p>{len(result.intervals)} static intervals (threshold multiplier {result.intervals.multiplier:g}); "
         f"gravity {result.gravity:.5f} m/s²; residual RMS {result.residual_rms:.4g} m/s² "
         f"(before: {result.residual_rms_before:.4g}); noise σ {result.noise_sigma:.3g} m/s² per sample; "
         f"a-posteriori variance factor {result.variance_factor:.3g}"
         f"{' (the covariance is scaled by it)' if result.variance_factor > 1 else ''}.</p>"
-        f"<table>{head}{body}</table>"
+        + _table(parameter_rows(result, reference), reference)
     )
     return ReportSection(
         "Accelerometer",
@@ -160,3 +155,115 @@ def write_html(path: Path, title: str, calibration: dict, sections: list[ReportS
     parts.append(f"<h2>Inputs</h2><ul>{inputs}</ul><p>calibgraph {html.escape(str(calibration['calibgraph']))}, "
                  f"{html.escape(calibration['created'])}; the full config is in calibration.yaml.</p></body></html>")
     path.write_text("".join(parts), encoding="utf-8")
+
+
+def plot_pair_errors(path: Path, result) -> None:
+    fig, ax = plt.subplots(figsize=(11, 3.8))
+    k = np.arange(len(result.angles_after_deg))
+    ax.bar(k - 0.2, result.angles_before_deg, 0.4, color="0.7", label=f"before (RMS {np.sqrt(np.mean(result.angles_before_deg**2)):.2f}°)")
+    ax.bar(k + 0.2, result.angles_after_deg, 0.4, color="#1f77b4", label=f"after (RMS {result.residual_rms_deg:.3f}°)")
+    ax.set_yscale("log")
+    ax.set_xlabel("pair of consecutive static poses")
+    ax.set_ylabel("angle between predicted and\nmeasured gravity [deg]")
+    ax.set_title("Gyroscope calibration error per pose pair")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_attitude(path: Path, gyro: Stream, accel: Stream, accel_result, gyro_result) -> None:
+    """Gravity's direction in the body frame: measured by the accelerometer in each pose, and
+    carried from each pose through the turn to the next by the integrated calibrated gyroscope."""
+    from calibgraph import _core
+    from calibgraph.pipelines.stages.gyro_calibration import MODEL
+    from calibgraph.rotation import quat_to_matrix
+
+    t, raw = np.ascontiguousarray(gyro.t, float), np.ascontiguousarray(gyro.values, float)
+    theta = np.ascontiguousarray(gyro_result.theta)
+    iv = accel_result.intervals
+    u = iv.means(accel_result.apply(accel.values))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    t0 = t[0]
+    fig, ax = plt.subplots(figsize=(11, 4.4))
+    for k in range(3):
+        for i, (s0, e0) in enumerate(zip(iv.starts, iv.ends)):
+            ax.plot([accel.t[s0] - t0, accel.t[e0 - 1] - t0], [u[i, k]] * 2, color=COLORS[k], lw=2.5, alpha=0.35)
+    pairs = gyro_result.pairs
+    for b, e, i in zip(pairs.begin, pairs.end, pairs.index):
+        q = _core.integrate_attitude(np.ascontiguousarray(t[b : e + 1]), np.ascontiguousarray(raw[b : e + 1]), theta,
+                                     MODEL.basis)
+        R = np.array([quat_to_matrix(x) for x in q])
+        carried = np.einsum("nji,j->ni", R, u[i])  # R^T u_i
+        for k in range(3):
+            ax.plot(t[b : e + 1] - t0, carried[:, k], color=COLORS[k], lw=0.9)
+    for k, axis in enumerate("xyz"):
+        ax.plot([], [], color=COLORS[k], lw=0.9, label=f"{axis}: gyroscope, through each turn")
+        ax.plot([], [], color=COLORS[k], lw=2.5, alpha=0.35, label=f"{axis}: accelerometer, in each pose")
+    ax.set_ylim(-1.1, 1.1)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("unit vector component")
+    ax.set_title("Gravity's direction in the body frame: measured in each pose, and carried to the next "
+                 "by the calibrated gyroscope", fontsize=10)
+    ax.legend(fontsize=7, ncol=3, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def gyro_parameter_rows(result, reference: dict | None, units: str) -> list[tuple[str, str, str, str]]:
+    ref = (reference or {}).get("gyroscope", {})
+    rows, sig, sT = [], result.sigma, result.sigma_T()
+    for i in range(3):
+        for j in range(3):
+            if i != j:
+                refv = f"{ref['T'][i][j]:.4g}" if "T" in ref else ""
+                rows.append((f"T[{i}][{j}]", f"{result.T[i, j]:+.6f}", f"{sT[i, j]:.2g}", refv))
+    for k, axis in enumerate("xyz"):
+        refv = f"{ref['K'][k]:.6g}" if "K" in ref else ""
+        rows.append((f"K_{axis}", f"{result.K[k]:.6g}", f"{sig[6 + k]:.2g}", refv))
+    if units != "rad/s":
+        for k, axis in enumerate("xyz"):
+            kv, ks = result.K[k], sig[6 + k]
+            refv = f"{1.0 / ref['K'][k]:.1f}" if "K" in ref else ""
+            rows.append((f"1/K_{axis} [{units} per rad/s]", f"{1.0 / kv:.1f}", f"{ks / kv**2:.2g}", refv))
+    for k, axis in enumerate("xyz"):
+        refv = f"{ref['b'][k]:.6g}" if "b" in ref else ""
+        rows.append((f"b_{axis}", f"{result.b[k]:.6g}", f"{sig[9 + k]:.2g}", refv))
+    return rows
+
+
+def _table(rows, reference) -> str:
+    head = "<tr><th>parameter</th><th>value</th><th>1σ</th>" + ("<th>reference</th>" if reference else "") + "</tr>"
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row[: 4 if reference else 3]) + "</tr>" for row in rows
+    )
+    return f"<table>{head}{body}</table>"
+
+
+def gyro_report(out: Path, gyro: Stream, accel: Stream, accel_result, result, reference, joint) -> ReportSection:
+    plot_pair_errors(out / "gyro_pair_errors.png", result)
+    plot_attitude(out / "attitude.png", gyro, accel, accel_result, result)
+    units = gyro.units if gyro.units != "as recorded" else result.prescale.units
+    text = (
+        f"<p>{len(result.pairs.begin)} pairs of consecutive static poses"
+        f"{f' ({len(result.pairs.dropped)} dropped: ' + html.escape('; '.join(result.pairs.dropped)) + ')' if result.pairs.dropped else ''}; "
+        f"gravity-direction error RMS {np.sqrt(np.mean(result.angles_before_deg**2)):.3f}° before, "
+        f"{result.residual_rms_deg:.3f}° after; noise σ {result.noise_sigma:.3g} rad/s per sample.</p>"
+    )
+    if joint is not None:
+        text += "<p>Both sensors were refined jointly in one graph (the table shows the joint estimate).</p>"
+        if joint.differs:
+            text += "<p>Where joint and sequential estimates differ by more than their sigmas:</p><ul>" + "".join(
+                f"<li>{html.escape(d)}</li>" for d in joint.differs) + "</ul>"
+    text += _table(gyro_parameter_rows(result, reference, units), reference)
+    return ReportSection(
+        "Gyroscope",
+        text,
+        [
+            ("gyro_pair_errors.png", "Angle between the gravity direction predicted by the integrated gyroscope and "
+                                     "the one measured in the next pose, before and after calibration"),
+            ("attitude.png", "Attitude over time: each turn integrated from the calibrated gyroscope should end "
+                             "where the accelerometer finds gravity in the next pose"),
+        ],
+    )

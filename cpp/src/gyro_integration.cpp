@@ -1,0 +1,145 @@
+#include "gyro_integration.h"
+
+#include <Eigen/Core>
+#include <cmath>
+#include <unsupported/Eigen/AutoDiff>
+
+namespace calibgraph {
+namespace {
+
+constexpr int kMaxParams = 12;
+using Deriv = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxParams, 1>;
+using Dual = Eigen::AutoDiffScalar<Deriv>;
+
+template <typename S>
+using Vec3 = Eigen::Matrix<S, 3, 1>;
+template <typename S>
+using Mat3 = Eigen::Matrix<S, 3, 3>;
+template <typename S>
+using Quat = Eigen::Matrix<S, 4, 1>;  // [w, x, y, z]
+
+template <typename S>
+Quat<S> kinematics(const Quat<S>& q, const Vec3<S>& w) {
+  // 1/2 q (x) (0, w), Hamilton product
+  Quat<S> d;
+  d[0] = S(0.5) * (-q[1] * w[0] - q[2] * w[1] - q[3] * w[2]);
+  d[1] = S(0.5) * (q[0] * w[0] + q[2] * w[2] - q[3] * w[1]);
+  d[2] = S(0.5) * (q[0] * w[1] - q[1] * w[2] + q[3] * w[0]);
+  d[3] = S(0.5) * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0]);
+  return d;
+}
+
+template <typename S>
+Mat3<S> rotation(const Quat<S>& q) {
+  const S w = q[0], x = q[1], y = q[2], z = q[3];
+  Mat3<S> R;
+  R << S(1) - S(2) * (y * y + z * z), S(2) * (x * y - w * z), S(2) * (x * z + w * y),
+      S(2) * (x * y + w * z), S(1) - S(2) * (x * x + z * z), S(2) * (y * z - w * x),
+      S(2) * (x * z - w * y), S(2) * (y * z + w * x), S(1) - S(2) * (x * x + y * y);
+  return R;
+}
+
+template <typename S>
+struct Calibration {
+  Mat3<S> TK;
+  Vec3<S> b;
+  Vec3<S> rate(const double* raw) const {
+    Vec3<S> d;
+    for (int k = 0; k < 3; ++k) d[k] = S(raw[k]) - b[k];
+    return TK * d;
+  }
+};
+
+template <typename S>
+Calibration<S> calibration(const S* theta, const double* basis, std::size_t m) {
+  Mat3<S> T = Mat3<S>::Identity();
+  for (std::size_t k = 0; k < m; ++k)
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) {
+        const double c = basis[9 * k + 3 * i + j];
+        if (c != 0.0) T(i, j) += S(c) * theta[k];
+      }
+  Calibration<S> cal;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) cal.TK(i, j) = T(i, j) * theta[m + j];
+  for (int k = 0; k < 3; ++k) cal.b[k] = theta[m + 3 + k];
+  return cal;
+}
+
+// One RK4 step over [t_k, t_k + h] with the rate linear from w0 to w1.
+template <typename S>
+Quat<S> rk4_step(const Quat<S>& q, const Vec3<S>& w0, const Vec3<S>& w1, double h) {
+  const Vec3<S> wm = (w0 + w1) * S(0.5);
+  const S hs(h);
+  const Quat<S> k1 = kinematics<S>(q, w0);
+  const Quat<S> k2 = kinematics<S>(q + k1 * (hs * S(0.5)), wm);
+  const Quat<S> k3 = kinematics<S>(q + k2 * (hs * S(0.5)), wm);
+  const Quat<S> k4 = kinematics<S>(q + k3 * hs, w1);
+  Quat<S> next = q + (k1 + k2 * S(2) + k3 * S(2) + k4) * (hs / S(6));
+  using std::sqrt;
+  const S norm = sqrt(next.squaredNorm());
+  return next / norm;
+}
+
+template <typename S>
+Quat<S> integrate(const double* t, const double* raw, std::int64_t begin, std::int64_t end, const Calibration<S>& cal) {
+  Quat<S> q(S(1), S(0), S(0), S(0));
+  Vec3<S> w0 = cal.rate(raw + 3 * begin);
+  for (std::int64_t k = begin; k < end; ++k) {
+    const Vec3<S> w1 = cal.rate(raw + 3 * (k + 1));
+    q = rk4_step<S>(q, w0, w1, t[k + 1] - t[k]);
+    w0 = w1;
+  }
+  return q;
+}
+
+}  // namespace
+
+void gyro_pair_residuals(const double* t, const double* raw, const std::int64_t* begin, const std::int64_t* end,
+                         std::size_t pairs, const double* u0, const double* u1, const double* theta,
+                         const double* basis, std::size_t m, double* r, double* jac, double* rot) {
+  const std::size_t np = m + 6;
+  if (jac == nullptr) {
+    const Calibration<double> cal = calibration<double>(theta, basis, m);
+    for (std::size_t p = 0; p < pairs; ++p) {
+      const Mat3<double> R = rotation<double>(integrate<double>(t, raw, begin[p], end[p], cal));
+      const Vec3<double> a(u0[3 * p], u0[3 * p + 1], u0[3 * p + 2]);
+      const Vec3<double> res = R.transpose() * a - Vec3<double>(u1[3 * p], u1[3 * p + 1], u1[3 * p + 2]);
+      for (int i = 0; i < 3; ++i) r[3 * p + i] = res[i];
+      if (rot != nullptr)
+        for (int i = 0; i < 9; ++i) rot[9 * p + i] = R(i / 3, i % 3);
+    }
+    return;
+  }
+  Dual th[kMaxParams];
+  for (std::size_t k = 0; k < np; ++k) th[k] = Dual(theta[k], static_cast<int>(np), static_cast<int>(k));
+  const Calibration<Dual> cal = calibration<Dual>(th, basis, m);
+  for (std::size_t p = 0; p < pairs; ++p) {
+    const Mat3<Dual> R = rotation<Dual>(integrate<Dual>(t, raw, begin[p], end[p], cal));
+    for (int i = 0; i < 3; ++i) {
+      Dual acc(-u1[3 * p + i]);
+      for (int j = 0; j < 3; ++j) acc += R(j, i) * Dual(u0[3 * p + j]);  // (R^T u0)_i
+      r[3 * p + i] = acc.value();
+      const Deriv& d = acc.derivatives();
+      for (std::size_t k = 0; k < np; ++k) jac[(3 * p + i) * np + k] = d.size() ? d[k] : 0.0;
+    }
+    if (rot != nullptr)
+      for (int i = 0; i < 9; ++i) rot[9 * p + i] = R(i / 3, i % 3).value();
+  }
+}
+
+void integrate_attitude(const double* t, const double* raw, std::size_t n, const double* theta,
+                        const double* basis, std::size_t m, double* q_out) {
+  const Calibration<double> cal = calibration<double>(theta, basis, m);
+  Quat<double> q(1.0, 0.0, 0.0, 0.0);
+  Vec3<double> w0 = cal.rate(raw);
+  for (int i = 0; i < 4; ++i) q_out[i] = q[i];
+  for (std::size_t k = 0; k + 1 < n; ++k) {
+    const Vec3<double> w1 = cal.rate(raw + 3 * (k + 1));
+    q = rk4_step<double>(q, w0, w1, t[k + 1] - t[k]);
+    w0 = w1;
+    for (int i = 0; i < 4; ++i) q_out[4 * (k + 1) + i] = q[i];
+  }
+}
+
+}  // namespace calibgraph

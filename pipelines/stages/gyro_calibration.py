@@ -1,0 +1,302 @@
+"""Gyroscope self-calibration from gyroscope-accelerometer consistency (Tedaldi et al., Sec. IV-C).
+
+Between consecutive static poses the calibrated rate ``T_g K_g (raw - b_g)`` is integrated
+(RK4 on the quaternion) and must turn the gravity direction that the calibrated accelerometer
+saw in one pose into the direction it sees in the next. Still poses add that the calibrated
+rate is zero there, which fixes the bias. As for the accelerometer, no initial guess is asked
+for: the data are first mapped to rad/s by one scale found from the data (a 1-D search on the
+same residuals) and the mean of the initial still period (the *prescale*).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from calibgraph import _core
+from calibgraph.dataset import Stream
+from calibgraph.errors import InputError, ObservabilityError
+from calibgraph.factors import Binding
+from calibgraph.factors.gyro_gravity import GyroGravityFactor
+from calibgraph.factors.zero_rate import ZeroRateFactor
+from calibgraph.pipelines.stages.accel_calibration import AccelResult, extra_factors, free_mask, global_test
+from calibgraph.solver import levenberg_marquardt
+from calibgraph.triad import TriadModel
+
+log = logging.getLogger(__name__)
+
+VARIABLE = "gyro.intrinsics"
+MODEL = TriadModel("general")
+
+
+@dataclass(frozen=True)
+class GyroPrescale:
+    """``w~ = s (raw - b0)`` in rad/s: one scale for the three axes and the still-period mean."""
+
+    s: float
+    b0: np.ndarray
+    units: str  # "rad/s", "deg/s", "mrad/s" or "counts"
+
+    def apply(self, raw: np.ndarray) -> np.ndarray:
+        return (raw - self.b0) * self.s
+
+    def compose(self, theta: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m = MODEL.m
+        phys = theta.copy()
+        phys[m : m + 3] = theta[m : m + 3] * self.s
+        phys[m + 3 :] = self.b0 + theta[m + 3 :] / self.s
+        d = np.concatenate([np.ones(m), np.full(3, self.s), np.full(3, 1.0 / self.s)])
+        return phys, cov * np.outer(d, d)
+
+
+@dataclass
+class Pairs:
+    """Consecutive static poses, as gyro sample ranges and accelerometer interval indices."""
+
+    begin: np.ndarray  # gyro index of the last sample of pose i
+    end: np.ndarray  # gyro index of the first sample of pose i+1
+    index: np.ndarray  # i, into the accelerometer's intervals
+    dropped: list[str]
+
+
+@dataclass
+class GyroResult:
+    theta: np.ndarray  # physical [t_xy, t_xz, t_yx, t_yz, t_zx, t_zy, K_x, K_y, K_z, b_x, b_y, b_z]
+    cov: np.ndarray
+    prescale: GyroPrescale
+    pairs: Pairs
+    angles_before_deg: np.ndarray
+    angles_after_deg: np.ndarray
+    noise_sigma: float  # rad/s per sample
+    variance_factor: float
+    iterations: int
+    converged: bool
+    state: np.ndarray
+    mask: np.ndarray
+    factor_inputs: dict  # what the joint graph needs to rebuild this stage's factors
+
+    @property
+    def residual_rms_deg(self) -> float:
+        return float(np.sqrt(np.mean(self.angles_after_deg**2)))
+
+    @property
+    def T(self) -> np.ndarray:
+        return MODEL.T(self.theta)
+
+    @property
+    def K(self) -> np.ndarray:
+        return MODEL.K(self.theta)
+
+    @property
+    def b(self) -> np.ndarray:
+        return MODEL.b(self.theta)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
+
+    def sigma_T(self) -> np.ndarray:
+        return MODEL.sigma_T(self.sigma[: MODEL.m])
+
+    def apply(self, raw: np.ndarray) -> np.ndarray:
+        return MODEL.apply(self.theta, raw)
+
+
+def _units_of(s: float) -> str:
+    for name, nominal in (("rad/s", 1.0), ("deg/s", np.pi / 180.0), ("mrad/s", 1e-3)):
+        if 0.8 < s / nominal < 1.25:
+            return name
+    return "counts"
+
+
+def saturated(raw: np.ndarray, run: int = 3) -> np.ndarray:
+    """Samples at an axis's extreme value where that value repeats ``run`` times in a row."""
+    flags = np.zeros(len(raw), bool)
+    for k in range(3):
+        col = raw[:, k]
+        for extreme in (col.max(), col.min()):
+            at = col == extreme
+            if at.sum() < run:
+                continue
+            # runs of `run` or more equal extreme samples
+            c = np.convolve(at.astype(int), np.ones(run, int), mode="valid") == run
+            hit = np.zeros(len(col), bool)
+            for shift in range(run):
+                hit[shift : shift + len(c)] |= c
+            flags |= hit
+    return flags
+
+
+def make_pairs(gyro: Stream, accel: Stream, accel_result: AccelResult, min_gap: int = 2) -> tuple[Pairs, np.ndarray, np.ndarray]:
+    """Pose pairs over the gyro's samples, and each accel interval's gyro range [gs, ge)."""
+    iv = accel_result.intervals
+    ta0, ta1 = accel.t[iv.starts], accel.t[iv.ends - 1]
+    tg = gyro.t
+    if tg[-1] < accel.t[0] or tg[0] > accel.t[-1]:
+        raise InputError(
+            gyro.path,
+            f"the gyroscope's time ({tg[0]:.3f} to {tg[-1]:.3f} s) does not overlap the accelerometer's "
+            f"({accel.t[0]:.3f} to {accel.t[-1]:.3f} s, {accel.path})",
+            field="t", hint="give both sensors' time on one clock (the same log), in seconds",
+        )
+    gs = np.searchsorted(tg, ta0, side="left")
+    ge = np.searchsorted(tg, ta1, side="right")
+    sat = saturated(gyro.values)
+    begin, end, index, dropped = [], [], [], []
+    for i in range(len(iv) - 1):
+        b, e = ge[i] - 1, gs[i + 1]
+        where = f"pair {i}->{i + 1} (t = {ta1[i]:.2f} to {ta0[i + 1]:.2f} s)"
+        if gs[i] >= ge[i] or gs[i + 1] >= ge[i + 1] or b < 0 or e >= len(tg):
+            dropped.append(f"{where}: no gyroscope samples in a pose (outside the gyroscope's recording)")
+            continue
+        if e - b < min_gap:
+            dropped.append(f"{where}: only {e - b} gyroscope samples between the poses")
+            continue
+        if np.max(np.diff(tg[b : e + 1])) > 10 * np.median(np.diff(tg)):
+            dropped.append(f"{where}: a gap of {np.max(np.diff(tg[b:e + 1])):.3f} s in the gyroscope's samples")
+            continue
+        if sat[b : e + 1].any():
+            first = tg[b + int(np.argmax(sat[b : e + 1]))]
+            dropped.append(f"{where}: the gyroscope is saturated at t = {first:.2f} s")
+            continue
+        begin.append(b)
+        end.append(e)
+        index.append(i)
+    for note in dropped:
+        log.warning("gyroscope: dropped %s", note)
+    return Pairs(np.array(begin, np.int64), np.array(end, np.int64), np.array(index, int), dropped), gs, ge
+
+
+def _pair_cost(t, raw, pairs: Pairs, u: np.ndarray, theta: np.ndarray) -> float:
+    r, _, _ = _core.gyro_pair_residuals(t, raw, pairs.begin, pairs.end, np.ascontiguousarray(u[pairs.index]),
+                                        np.ascontiguousarray(u[pairs.index + 1]), theta, MODEL.basis, False)
+    return float(np.sum(r * r))
+
+
+def initial_scale(t: np.ndarray, raw: np.ndarray, pairs: Pairs, u: np.ndarray, b0: np.ndarray) -> float:
+    """One scale for the three axes: a log-spaced search on the pair residuals, then golden section.
+
+    The search starts from the ratio of the angle between the gravity directions to the
+    integrated raw rate (a lower bound: turns about gravity are not seen)."""
+    dt = np.diff(t)
+    mag = np.linalg.norm(raw - b0, axis=1)
+    path = np.array([np.sum(mag[b:e] * dt[b:e]) for b, e in zip(pairs.begin, pairs.end)])
+    angle = np.arccos(np.clip(np.sum(u[pairs.index] * u[pairs.index + 1], axis=1), -1.0, 1.0))
+    if np.sum(path) <= 0 or np.sum(angle) <= 0:
+        raise ObservabilityError("gyroscope: the sensor does not turn between the static poses")
+    ratio = float(np.sum(angle) / np.sum(path))
+
+    def cost(log_s: float) -> float:
+        theta = MODEL.pack(np.zeros(MODEL.m), np.full(3, np.exp(log_s)), b0)
+        return _pair_cost(t, raw, pairs, u, theta)
+
+    grid = np.log(ratio) + np.linspace(np.log(0.5), np.log(8.0), 25)
+    costs = [cost(g) for g in grid]
+    k = int(np.argmin(costs))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    golden = (np.sqrt(5.0) - 1.0) / 2.0
+    a, b = hi - golden * (hi - lo), lo + golden * (hi - lo)
+    fa, fb = cost(a), cost(b)
+    for _ in range(20):
+        if fa < fb:
+            hi, b, fb = b, a, fa
+            a = hi - golden * (hi - lo)
+            fa = cost(a)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + golden * (hi - lo)
+            fb = cost(b)
+    return float(np.exp((lo + hi) / 2.0))
+
+
+def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static, cfg, solver) -> GyroResult:
+    """Calibrate the gyroscope ``gyro`` against the calibrated accelerometer."""
+    raw = np.ascontiguousarray(gyro.values, dtype=float)
+    t = np.ascontiguousarray(gyro.t, dtype=float)
+    if gyro.count < 10:
+        raise InputError(gyro.path, f"only {gyro.count} gyroscope samples", hint="pass a complete recording")
+    pairs, gs, ge = make_pairs(gyro, accel, accel_result)
+    if len(pairs.begin) < cfg.min_pairs:
+        raise ObservabilityError(
+            f"{gyro.path}: {len(pairs.begin)} usable pairs of consecutive static poses "
+            f"({len(pairs.dropped)} dropped), {cfg.min_pairs} needed (gyroscope.min_pairs) for the 12 gyroscope "
+            "parameters: turn the sensor between 30-50 still poses without saturating it"
+        )
+    iv = accel_result.intervals
+    g = accel_result.gravity
+    u = accel_result.intervals.means(accel_result.apply(accel.values))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    turn = np.degrees(np.arccos(np.clip(np.sum(u[pairs.index] * u[pairs.index + 1], axis=1), -1, 1)))
+    if np.max(turn) < 5.0:
+        raise ObservabilityError(
+            f"{gyro.path}: the gravity direction changes by at most {np.max(turn):.1f} deg between poses: there is "
+            "no motion between the static poses to calibrate the gyroscope from; turn the sensor to a new face each time"
+        )
+
+    init = (t >= accel.t[0]) & (t < accel.t[0] + static.init_duration)
+    if init.sum() < 10:
+        raise InputError(gyro.path, "fewer than 10 gyroscope samples in the initial still period",
+                         field="static.init_duration")
+    b0 = raw[init].mean(axis=0)
+    s = initial_scale(t, raw, pairs, u, b0)
+    units = gyro.units if gyro.units not in ("as recorded", "counts") else _units_of(s)
+    if units == "rad/s":
+        s = 1.0
+    prescale = GyroPrescale(s, b0, units if gyro.units != "counts" else "counts")
+    rate = np.ascontiguousarray(prescale.apply(raw))
+    noise = float(cfg.noise_sigma) if cfg.noise_sigma != "auto" else float(np.mean(np.std(rate[init], axis=0, ddof=1)))
+    log.info("gyroscope: %d samples, raw units look like %s; scale start %.6g rad/s per unit; noise %.3g rad/s",
+             gyro.count, units, s, noise)
+
+    # Noise of each pair: both gravity directions (accelerometer noise over the interval) and the
+    # angle random walk of white rate noise over the gap.
+    n_acc = iv.lengths()
+    sigma_u2 = (accel_result.noise_sigma / g) ** 2 / n_acc
+    gap = t[pairs.end] - t[pairs.begin]
+    dt = float(np.median(np.diff(t)))
+    pair_sigma = np.sqrt(sigma_u2[pairs.index] + sigma_u2[pairs.index + 1] + noise**2 * dt * gap)
+
+    mask = free_mask(MODEL, cfg.free, "gyroscope")
+    if cfg.bias == "init_mean":
+        mask &= ~MODEL.group_mask(["b"])
+    key = gtsam.symbol("g", 0)
+    fixed = MODEL.identity()
+    pair_factor = GyroGravityFactor(key, t, rate, pairs.begin, pairs.end, pair_sigma, pairs.index, gyro_model=MODEL,
+                                    gyro_free=mask, gyro_fixed=fixed, directions=u)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(pair_factor.gtsam_factor())
+    zero = None
+    if MODEL.group_mask(["b"])[mask].any():
+        valid = (ge - gs) >= 2
+        means = np.array([rate[a:b].mean(axis=0) for a, b in zip(gs[valid], ge[valid])])
+        zero = ZeroRateFactor(key, means, noise / np.sqrt(ge[valid] - gs[valid]), model=MODEL, free=mask, fixed=fixed)
+        graph.add(zero.gtsam_factor())
+    binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask])
+    for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "gyroscope"):
+        graph.add(extra)
+    values = gtsam.Values()
+    values.insert(key, fixed[mask])
+    before = pair_factor.angles_deg(fixed[mask])
+    result = levenberg_marquardt(graph, values, max_iterations=solver.max_iterations,
+                                 relative_tolerance=solver.relative_tolerance)
+    state = result.values.atVector(key)
+    after = pair_factor.angles_deg(state)
+    params = int(mask.sum())
+    rows = 2 * len(pairs.begin) + (0 if zero is None else 3 * len(zero.means))
+    variance_factor = global_test([(2.0 * result.final_error / (rows - params), rows - params)])
+    cov = np.zeros((MODEL.size, MODEL.size))
+    cov[np.ix_(mask, mask)] = result.covariance(key) * variance_factor
+    theta = fixed.copy()
+    theta[mask] = state
+    phys, phys_cov = prescale.compose(theta, cov)
+    log.info("gyroscope: %d pairs; gravity-direction error RMS %.3f -> %.3f deg", len(pairs.begin),
+             np.sqrt(np.mean(before**2)), np.sqrt(np.mean(after**2)))
+    return GyroResult(
+        phys, phys_cov, prescale, pairs, before, after, noise, variance_factor, result.iterations, result.converged,
+        state, mask,
+        {"t": t, "rate": rate, "pair_sigma": pair_sigma, "zero_means": None if zero is None else zero.means,
+         "zero_sigma": None if zero is None else 1.0 / zero.inv_sigma},
+    )
