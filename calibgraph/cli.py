@@ -122,6 +122,9 @@ def main(argv: list[str] | None = None) -> int:
     except CalibgraphError as exc:
         print(f"calibgraph: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except BrokenPipeError:  # output piped into `head` and closed
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print("calibgraph: interrupted; nothing was written", file=sys.stderr)
         return 130

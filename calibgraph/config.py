@@ -8,7 +8,7 @@ key of a config file says which one it is.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Sequence
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -56,6 +56,20 @@ class FactorEntry(Strict):
     """An extra factor for a stage's graph: a registered name, its variables and its parameters."""
 
     name: str
+
+    @field_validator("name")
+    @classmethod
+    def _registered(cls, value: str) -> str:
+        from calibgraph.factors.registry import available_factors
+
+        names = available_factors()
+        if value not in names:
+            raise ValueError(
+                f"this factor is not registered; available: {', '.join(names)} "
+                "(plugins register through the 'calibgraph.factors' entry-point group)"
+            )
+        return value
+
     variables: dict[str, str] = Field(default_factory=dict, description="factor role -> graph variable name")
     params: dict[str, Any] = Field(default_factory=dict)
 
@@ -126,6 +140,8 @@ def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
     """Field names of the section at ``loc`` (for 'unknown key' messages)."""
     current: Any = model
     for part in loc:
+        if isinstance(part, int):  # an item of a list section: same model
+            continue
         fields = getattr(current, "model_fields", None)
         if fields is None or part not in fields:
             return []
@@ -137,27 +153,38 @@ def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
     return list(getattr(current, "model_fields", {}))
 
 
-def format_validation_error(exc: ValidationError, model: type[BaseModel], source: str) -> str:
+def _dotted(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "(top level)"
+
+
+def format_validation_error(exc: ValidationError, model: type[BaseModel], source: str, overrides: Sequence[str] = ()) -> str:
+    set_keys = {parse_override(text)[0]: text for text in overrides}
     lines = []
     for error in exc.errors(include_url=False):
         loc = tuple(p for p in error["loc"] if not (isinstance(p, str) and p[:1].isupper()) and p not in ("function-after", "function-before"))
-        key = ".".join(str(p) for p in loc) or "(top level)"
+        key = _dotted(loc)
+        plain = ".".join(str(p) for p in loc if not isinstance(p, int))
+        origin = next((f"--set {t}: " for k, t in set_keys.items()
+                       if plain == k or plain.startswith(k + ".") or k.startswith(plain + ".")), "")
         if error["type"] == "extra_forbidden":
             allowed = _allowed_keys(model, loc[:-1])
-            lines.append(f"{key}: unknown key; allowed here: {', '.join(allowed)}")
+            lines.append(f"{origin}{key}: unknown key; allowed here: {', '.join(allowed)}")
         elif error["type"] == "missing":
-            lines.append(f"{key}: required key is missing")
+            lines.append(f"{origin}{key}: required key is missing")
         else:
             message = error["msg"].removeprefix("Value error, ")
-            lines.append(f"{key} = {error['input']!r}: {message}")
+            lines.append(f"{origin}{key} = {error['input']!r}: {message}")
     return f"{source}: " + "; ".join(dict.fromkeys(lines))
 
 
-def validate(model: type[BaseModel], raw: dict, source: str) -> BaseModel:
+def validate(model: type[BaseModel], raw: dict, source: str, overrides: Sequence[str] = ()) -> BaseModel:
     try:
         return model.model_validate(raw)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, model, source)) from None
+        raise ConfigError(format_validation_error(exc, model, source, overrides)) from None
 
 
 def dump(config: BaseModel) -> dict:

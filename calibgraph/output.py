@@ -30,6 +30,7 @@ def atomic_directory(target: Path, *, marker: str = MARKER) -> Iterator[Path]:
         raise CalibgraphError(
             f"--out {target}: the folder is not empty and holds no earlier result ({marker}); choose a new folder"
         )
+    created = [p for p in [target.parent, *target.parent.parents] if not p.exists()]
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
@@ -47,6 +48,11 @@ def atomic_directory(target: Path, *, marker: str = MARKER) -> Iterator[Path]:
             os.rename(tmp, target)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        for folder in created:  # deepest first: the parents this call made, now empty again
+            try:
+                folder.rmdir()
+            except OSError:
+                break
         raise
 
 

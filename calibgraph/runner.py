@@ -38,7 +38,7 @@ class InputSpec:
 def load_config(spec: str | Path, overrides: Sequence[str] = ()):
     raw, path = load_raw(spec, list(overrides))
     pipeline = get_pipeline(raw.get("pipeline"), str(path))
-    return pipeline, validate(pipeline.config_model, raw, str(path)), path
+    return pipeline, validate(pipeline.config_model, raw, str(path), overrides), path
 
 
 def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str]) -> Dataset:

@@ -164,7 +164,7 @@ def write_tlog(path: Path, session: Session, units: str) -> None:
 
 def simulate_from_config(spec: str | Path, out: Path, overrides: Sequence[str] = ()) -> list[Path]:
     raw, source = load_raw(spec, list(overrides))
-    cfg: SimulateConfig = validate(SimulateConfig, raw, str(source))  # type: ignore[assignment]
+    cfg: SimulateConfig = validate(SimulateConfig, raw, str(source), overrides)  # type: ignore[assignment]
     session = simulate_session(cfg)
     written = []
     with atomic_directory(out, marker="truth.yaml") as tmp:

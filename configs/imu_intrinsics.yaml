@@ -35,7 +35,20 @@ accelerometer:
     k: 1.345              # kernel threshold, in sigmas
   free: [T, K, b]         # parameter groups to estimate; the others stay at identity / zero
   factors: []             # extra factors on the variable 'accel.intrinsics', e.g.
-                          # - {name: vector_prior, params: {components: [K_x], mean: [1.0], sigma: [0.01]}}
+                          # - {name: vector_prior, params: {components: [K_x], mean: [0.00241], sigma: [1.0e-5]}}
+                          # (in the units calibration.yaml reports: K in m/s^2 per raw unit, b in raw units)
+
+gyroscope:
+  calibrate: auto         # auto: when a gyroscope is among the inputs; true: required; false: skip
+  bias: estimate          # estimate: in the solve, from the zero rate of every still pose;
+                          # init_mean: held at the mean of the initial still period (as imu_tk)
+  noise_sigma: auto       # rad/s per sample; auto: the spread over the initial still period
+  free: [T, K, b]         # T general with unit diagonal (6), K diagonal (3), b (3)
+  min_pairs: 8            # fewer usable pairs of consecutive poses than this is refused
+  factors: []             # extra factors on 'gyro.intrinsics' (and 'accel.intrinsics')
+
+joint:
+  enabled: true           # refine both sensors in one graph after the sequential stages
 
 solver:
   max_iterations: 100

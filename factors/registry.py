@@ -38,11 +38,24 @@ class Variable:
 
 @dataclass(frozen=True)
 class Binding:
-    """A graph variable given to a factor: its key, the names of its components, its start value."""
+    """A graph variable given to a factor: its key, the names of its components, its start value.
+
+    A stage may solve for a rescaled variable (for example the calibration of a reading first
+    mapped to SI units); component i's physical value, in the units the results file reports, is
+    ``offset[i] + scale[i] * state[i]``. A factor that speaks of physical values uses that map.
+    """
 
     key: int
     names: tuple[str, ...]
     value: np.ndarray
+    scale: np.ndarray | None = None  # None: ones
+    offset: np.ndarray | None = None  # None: zeros
+
+    def affine(self) -> tuple[np.ndarray, np.ndarray]:
+        n = len(self.names)
+        scale = np.ones(n) if self.scale is None else np.asarray(self.scale, float)
+        offset = np.zeros(n) if self.offset is None else np.asarray(self.offset, float)
+        return scale, offset
 
 
 class Factor(ABC):

@@ -157,7 +157,7 @@ class JointStage:
         if not cfg.joint.enabled or "gyroscope" not in ctx.results:
             return
         joint = imu_joint.refine(ctx.results["accel_stream"], ctx.results["accelerometer"], ctx.results["gyroscope"],
-                                 solver=cfg.solver)
+                                 solver=cfg.solver, extra=(cfg.accelerometer.factors, cfg.gyroscope.factors))
         ctx.results["sequential"] = {"accelerometer": ctx.results["accelerometer"], "gyroscope": ctx.results["gyroscope"]}
         ctx.results["accelerometer"], ctx.results["gyroscope"] = joint.accel, joint.gyro
         ctx.results["joint"] = joint

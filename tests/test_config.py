@@ -58,7 +58,7 @@ def test_gravity_from_location():
         ("static.window=-1", r"static.window = -1: Input should be greater than 0"),
         ("gravity=981", r"gravity = 981: gravity must be in m/s\^2.*cm/s\^2"),
         ("accelerometer.residual=mean", r"accelerometer.residual = 'mean': Input should be 'sample' or 'interval_mean'"),
-        ("accelerometer.free=[T, X]", r"accelerometer.free.1 = 'X'"),
+        ("accelerometer.free=[T, X]", r"--set accelerometer.free=\[T, X\]: accelerometer.free\[1\] = 'X'"),
         ("accelerometer.robust.kernel=l1", r"accelerometer.robust.kernel = 'l1'.*'huber'"),
         ("pipeline=nope", r"pipeline = 'nope': unknown; allowed: imu_intrinsics"),
         ("static.min_intervals=0", r"static.min_intervals = 0: Input should be greater than or equal to 1"),

@@ -46,13 +46,14 @@ class Prescale:
     def apply(self, raw: np.ndarray) -> np.ndarray:
         return (raw - self.b0) * self.K0
 
+    def affine(self) -> tuple[np.ndarray, np.ndarray]:
+        """physical theta = offset + scale * theta over the prescaled reading (see compose)."""
+        return np.concatenate([np.ones(3), self.K0, 1.0 / self.K0]), np.concatenate([np.zeros(6), self.b0])
+
     def compose(self, theta: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Physical parameters of raw: T K (K0 (raw - b0) - b) = T (K K0) (raw - (b0 + b / K0))."""
-        phys = theta.copy()
-        phys[3:6] = theta[3:6] * self.K0
-        phys[6:9] = self.b0 + theta[6:9] / self.K0
-        d = np.concatenate([np.ones(3), self.K0, 1.0 / self.K0])
-        return phys, cov * np.outer(d, d)
+        scale, offset = self.affine()
+        return offset + scale * theta, cov * np.outer(scale, scale)
 
 
 def _units_of(scale: np.ndarray) -> str:
@@ -185,7 +186,8 @@ def extra_factors(entries: Sequence[Any], bindings: dict[str, Binding], section:
     return factors
 
 
-def _solve(rows: np.ndarray, sigma: np.ndarray, g: float, cfg: Any, solver: Any, mask: np.ndarray) -> tuple[SolveResult, int]:
+def _solve(rows: np.ndarray, sigma: np.ndarray, g: float, cfg: Any, solver: Any, mask: np.ndarray,
+           prescale: Prescale) -> tuple[SolveResult, int]:
     key = gtsam.symbol("a", 0)
     fixed = MODEL.identity()
     kernel = RowKernel(cfg.robust.kernel, cfg.robust.k)
@@ -200,7 +202,8 @@ def _solve(rows: np.ndarray, sigma: np.ndarray, g: float, cfg: Any, solver: Any,
         )
     graph = gtsam.NonlinearFactorGraph()
     graph.add(factor.gtsam_factor())
-    binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask])
+    scale, offset = prescale.affine()
+    binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask], scale[mask], offset[mask])
     for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "accelerometer"):
         graph.add(extra)
     values = gtsam.Values()
@@ -264,7 +267,7 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
     if not usable:
         best_m, best_iv = max(candidates, key=lambda c: len(c[1]))
         raise ObservabilityError(
-            f"{stream.path}: found at most {len(best_iv)} static intervals (threshold multiplier {best_m:g}); "
+            f"{stream.path}: found at most {len(best_iv)} static interval{'' if len(best_iv) == 1 else 's'} (threshold multiplier {best_m:g}); "
             f"{static.min_intervals} are needed to determine the 9 accelerometer parameters "
             f"(static.min_intervals): hold the sensor still in 30-50 orientations, {static.min_duration:g} s or more each, "
             "or check static.window and static.init_duration"
@@ -285,14 +288,14 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
              stream.count, prescale.units, sigma)
 
     sweep: list[SweepEntry] = []
-    best: tuple[float, float, StaticIntervals, SolveResult, int, np.ndarray, np.ndarray] | None = None
+    best: tuple | None = None  # (cost, multiplier, intervals, result, key, rows, theta, sigma, group)
     for m, intervals in candidates:
         if len(intervals) < static.min_intervals:
             sweep.append(SweepEntry(m, len(intervals), 0, None, None))
             log.info("  multiplier %4.1f: %2d intervals, too few", m, len(intervals))
             continue
         rows, row_sigma, group = _rows(x, intervals, accel.residual, static.samples_per_interval, sigma)
-        result, key = _solve(rows, row_sigma, gravity, accel, solver, mask)
+        result, key = _solve(rows, row_sigma, gravity, accel, solver, mask, prescale)
         cost = 2.0 * result.final_error / len(rows)
         theta = MODEL.identity()
         theta[mask] = result.values.atVector(key)

@@ -43,13 +43,16 @@ class GyroPrescale:
     def apply(self, raw: np.ndarray) -> np.ndarray:
         return (raw - self.b0) * self.s
 
-    def compose(self, theta: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def affine(self) -> tuple[np.ndarray, np.ndarray]:
+        """physical theta = offset + scale * theta over the prescaled rate (see compose)."""
         m = MODEL.m
-        phys = theta.copy()
-        phys[m : m + 3] = theta[m : m + 3] * self.s
-        phys[m + 3 :] = self.b0 + theta[m + 3 :] / self.s
-        d = np.concatenate([np.ones(m), np.full(3, self.s), np.full(3, 1.0 / self.s)])
-        return phys, cov * np.outer(d, d)
+        return (np.concatenate([np.ones(m), np.full(3, self.s), np.full(3, 1.0 / self.s)]),
+                np.concatenate([np.zeros(m + 3), self.b0]))
+
+    def compose(self, theta: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Physical parameters of raw: T K (s (raw - b0) - b) = T (K s) (raw - (b0 + b / s))."""
+        scale, offset = self.affine()
+        return offset + scale * theta, cov * np.outer(scale, scale)
 
 
 @dataclass
@@ -274,7 +277,8 @@ def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static,
         means = np.array([rate[a:b].mean(axis=0) for a, b in zip(gs[valid], ge[valid])])
         zero = ZeroRateFactor(key, means, noise / np.sqrt(ge[valid] - gs[valid]), model=MODEL, free=mask, fixed=fixed)
         graph.add(zero.gtsam_factor())
-    binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask])
+    scale, offset = prescale.affine()
+    binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask], scale[mask], offset[mask])
     for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "gyroscope"):
         graph.add(extra)
     values = gtsam.Values()

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from calibgraph.factors import Binding
 from calibgraph.factors.gyro_gravity import GyroGravityFactor
 from calibgraph.factors.triad_norm import TriadNormFactor
 from calibgraph.factors.zero_rate import ZeroRateFactor
@@ -42,7 +43,9 @@ def _differs(names, joint, seq, sj, ss, sensor: str) -> list[str]:
     return out
 
 
-def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroResult, *, solver) -> JointResult:
+def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroResult, *, solver,
+           extra: tuple = ((), ())) -> JointResult:
+    """``extra``: the config's extra factors of the accelerometer and of the gyroscope stage."""
     ka, kg = gtsam.symbol("a", 0), gtsam.symbol("g", 0)
     am, gm = accel_result.mask, gyro_result.mask
     a_fixed, g_fixed = acc.MODEL.identity(), gyr.MODEL.identity()
@@ -62,6 +65,15 @@ def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroRes
         graph.add(ZeroRateFactor(kg, inputs["zero_means"], inputs["zero_sigma"], model=gyr.MODEL, free=gm,
                                  fixed=g_fixed).gtsam_factor())
         rows += 3 * len(inputs["zero_means"])
+    bindings = {}
+    for name, key, model, mask, prescale in ((acc.VARIABLE, ka, acc.MODEL, am, accel_result.prescale),
+                                             (gyr.VARIABLE, kg, gyr.MODEL, gm, gyro_result.prescale)):
+        scale, offset = prescale.affine()
+        bindings[name] = Binding(key, tuple(np.array(model.names)[mask]), model.identity()[mask], scale[mask], offset[mask])
+    for section, entries, first in (("accelerometer", extra[0], acc.VARIABLE), ("gyroscope", extra[1], gyr.VARIABLE)):
+        ordered = {first: bindings[first], **bindings}
+        for factor in acc.extra_factors(entries, ordered, section):
+            graph.add(factor)
     values = gtsam.Values()
     values.insert(ka, accel_result.state)
     values.insert(kg, gyro_result.state)

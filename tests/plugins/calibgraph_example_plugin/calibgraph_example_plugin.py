@@ -22,11 +22,12 @@ SCALES = ("K_x", "K_y", "K_z")
 class EqualScalesFactor(Factor):
     """Equal axis scales: ``r_j = (K_j - mean(K)) / sigma`` for j in x, y, z.
 
-    ``K = (K_x, K_y, K_z)`` are the scale factors of the triad model ``T K (raw - b)`` and
+    ``K = (K_x, K_y, K_z)`` are the physical scale factors of the triad model ``T K (raw - b)``
+    (the variable's ``offset + scale * x``, see ``Binding``) and
     ``mean(K) = (K_x + K_y + K_z) / 3``. The three residuals pull the scales towards their common
     mean and leave the mean itself to the data; ``sigma`` is how far a scale may differ from it
     (1e-6: the scales are equal). The residuals sum to zero, so they constrain two directions.
-    Jacobian: ``dr_j / dK_i = (delta_ij - 1/3) / sigma``, zero for every other component.
+    Jacobian: ``dr_j / dx_i = (delta_ij - 1/3) scale_i / sigma``, zero for every other component.
 
     Config entry (``accelerometer.factors``)::
 
@@ -36,15 +37,16 @@ class EqualScalesFactor(Factor):
     name = "example.equal_scales"
     variables = (Variable("intrinsics", "Vector", "the triad calibration; K_x, K_y and K_z must be free"),)
 
-    def __init__(self, key: int, index: Sequence[int], sigma: float):
+    def __init__(self, key: int, index: Sequence[int], sigma: float, scale: Sequence[float] = (1.0, 1.0, 1.0)):
         self.key = key
         self.index = np.asarray(index, dtype=int)  # where K_x, K_y, K_z sit in the variable
         self.sigma = float(sigma)
-        self._d = (np.eye(3) - 1.0 / 3.0) / self.sigma  # dr/dK, constant: the model is linear
+        self.scale = np.asarray(scale, dtype=float)  # physical K = scale * x (no offset for scales)
+        self._d = (np.eye(3) - 1.0 / 3.0) * self.scale[None, :] / self.sigma  # dr/dx, constant: linear model
 
     def residuals(self, x: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Whitened residuals (3,) at the variable's value ``x`` and, if asked, dr/dx (3, x.size)."""
-        k = np.asarray(x, dtype=float)[self.index]
+        k = self.scale * np.asarray(x, dtype=float)[self.index]
         r = (k - k.mean()) / self.sigma
         if not jacobian:
             return r, None
@@ -79,4 +81,6 @@ class EqualScalesFactor(Factor):
         sigma = float(params["sigma"])
         if not sigma > 0:  # also refuses NaN
             raise ValueError(f"sigma = {params['sigma']!r}: must be > 0")
-        return cls(binding.key, [binding.names.index(n) for n in SCALES], sigma)
+        index = [binding.names.index(n) for n in SCALES]
+        scale, _ = binding.affine()
+        return cls(binding.key, index, sigma, scale[index])
