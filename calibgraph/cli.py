@@ -15,8 +15,6 @@ import logging
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from calibgraph import __version__
 from calibgraph.errors import CalibgraphError
 
@@ -44,7 +42,26 @@ def _parser() -> argparse.ArgumentParser:
 
     fac = sub.add_parser("factors", help="list the registered factors (built in and plugins)")
     fac.add_argument("--json", action="store_true", help="machine-readable output")
+    for module in _command_modules():
+        module.add_parser(sub)
     return parser
+
+
+# Further commands live in modules of their own, each with add_parser(subparsers) and run(args).
+COMMAND_MODULES = ("calibgraph.inspect", "calibgraph.record")
+
+
+def _command_modules() -> list:
+    import importlib
+
+    modules = []
+    for name in COMMAND_MODULES:
+        try:
+            modules.append(importlib.import_module(name))
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+    return modules
 
 
 def _setup_logging(quiet: bool) -> None:
@@ -56,32 +73,12 @@ def _setup_logging(quiet: bool) -> None:
     root.propagate = False
 
 
-def _print_table(title: str, rows, reference: bool) -> None:
-    header = (title, "value", "1-sigma") + (("reference",) if reference else ())
-    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
-    print("  ".join(h.ljust(w) for h, w in zip(header, widths)).rstrip())
-    for row in rows:
-        print("  ".join(str(c).ljust(w) for c, w in zip(row[: len(header)], widths)).rstrip())
-
-
 def _cmd_run(args) -> int:
     from calibgraph.runner import InputSpec, run
-    from calibgraph.pipelines.stages.report import gyro_parameter_rows, parameter_rows
 
-    ctx = run(args.config, [InputSpec.parse(s) for s in args.input], args.out, args.overrides, args.reference)
-    accel = ctx.results["accelerometer"]
-    has_ref = ctx.reference is not None
-    _print_table("accelerometer", parameter_rows(accel, ctx.reference), has_ref)
-    print(f"static intervals: {len(accel.intervals)}   gravity-norm residual RMS: {accel.residual_rms:.4g} m/s^2 "
-          f"(before {accel.residual_rms_before:.4g})\n")
-    if "gyroscope" in ctx.results:
-        gyro = ctx.results["gyroscope"]
-        stream = ctx.results["gyro_stream"]
-        units = stream.units if stream.units != "as recorded" else gyro.prescale.units
-        _print_table("gyroscope", gyro_parameter_rows(gyro, ctx.reference, units), has_ref)
-        print(f"pose pairs: {len(gyro.pairs.begin)}   gravity-direction residual RMS: {gyro.residual_rms_deg:.3f} deg "
-              f"(before {np.sqrt(np.mean(gyro.angles_before_deg ** 2)):.3f})"
-              + ("   estimate: joint" if "joint" in ctx.results else "") + "\n")
+    ctx, pipeline = run(args.config, [InputSpec.parse(s) for s in args.input], args.out, args.overrides,
+                        args.reference, with_pipeline=True)
+    print(pipeline.summary(ctx))
     print(f"results: {args.out / 'calibration.yaml'}   report: {args.out / 'report.html'}")
     return 0
 
@@ -118,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     _setup_logging(getattr(args, "quiet", False))
     commands = {"run": _cmd_run, "simulate": _cmd_simulate, "factors": _cmd_factors}
     try:
+        if args.command not in commands:
+            return getattr(args, "handler")(args)
         return commands[args.command](args)
     except CalibgraphError as exc:
         print(f"calibgraph: error: {exc}", file=sys.stderr)

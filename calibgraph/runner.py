@@ -81,7 +81,9 @@ def run(
     out: Path,
     overrides: Sequence[str] = (),
     reference: Path | None = None,
-) -> Context:
+    with_pipeline: bool = False,
+):
+    """Run a pipeline; returns the context (and the pipeline, if ``with_pipeline``)."""
     pipeline, cfg, source = load_config(config, overrides)
     ref = load_reference(reference)
     dataset = read_inputs(inputs, cfg, pipeline.sensors)
@@ -93,4 +95,4 @@ def run(
         ctx = Context(config=cfg, config_source=source, dataset=dataset, out=tmp, reference=ref)
         pipeline.run(ctx)
     ctx.out = out
-    return ctx
+    return (ctx, pipeline) if with_pipeline else ctx

@@ -6,7 +6,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Callable, Protocol
 
 from pydantic import BaseModel
 
@@ -48,6 +48,7 @@ class Pipeline:
     config_model: type[BaseModel]
     stages: tuple[Stage, ...]
     sensors: tuple[str, ...]  # what --input names SENSOR=PATH can give
+    summary: Callable[[Context], str]  # the text `calibgraph run` prints when done: tables of results
 
     def run(self, ctx: Context) -> None:
         for i, stage in enumerate(self.stages, start=1):

@@ -21,7 +21,7 @@ from calibgraph.config import (
 from calibgraph.output import dump_yaml
 from calibgraph.pipelines.base import Context, Pipeline, ReportSection
 from calibgraph.pipelines.stages import accel_calibration, gyro_calibration, imu_joint
-from calibgraph.pipelines.stages.report import accel_report, gyro_report, write_html
+from calibgraph.pipelines.stages.report import accel_report, gyro_parameter_rows, gyro_report, parameter_rows, write_html
 
 log = logging.getLogger("calibgraph")
 
@@ -269,12 +269,38 @@ class ReportStage:
         write_html(ctx.out / "report.html", "IMU intrinsics", ctx.results["calibration"], ctx.report)
 
 
+def _table(title: str, rows, reference: bool) -> list[str]:
+    header = (title, "value", "1-sigma") + (("reference",) if reference else ())
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths)).rstrip()]
+    lines += ["  ".join(str(c).ljust(w) for c, w in zip(row[: len(header)], widths)).rstrip() for row in rows]
+    return lines
+
+
+def summary(ctx: Context) -> str:
+    """Tables of the parameters with their 1-sigma (and the reference, if one was given)."""
+    accel = ctx.results["accelerometer"]
+    ref = ctx.reference is not None
+    lines = _table("accelerometer", parameter_rows(accel, ctx.reference), ref)
+    lines.append(f"static intervals: {len(accel.intervals)}   gravity-norm residual RMS: {accel.residual_rms:.4g} m/s^2 "
+                 f"(before {accel.residual_rms_before:.4g})\n")
+    if "gyroscope" in ctx.results:
+        gyro, stream = ctx.results["gyroscope"], ctx.results["gyro_stream"]
+        units = stream.units if stream.units != "as recorded" else gyro.prescale.units
+        lines += _table("gyroscope", gyro_parameter_rows(gyro, ctx.reference, units), ref)
+        lines.append(f"pose pairs: {len(gyro.pairs.begin)}   gravity-direction residual RMS: {gyro.residual_rms_deg:.3f} deg "
+                     f"(before {np.sqrt(np.mean(gyro.angles_before_deg ** 2)):.3f})"
+                     + ("   estimate: joint" if "joint" in ctx.results else "") + "\n")
+    return "\n".join(lines)
+
+
 PIPELINE = Pipeline(
     name="imu_intrinsics",
     description="accelerometer and gyroscope intrinsics from a multi-pose static session (Tedaldi et al., ICRA 2014)",
     config_model=ImuIntrinsicsConfig,
     stages=(AccelerometerStage(), GyroscopeStage(), JointStage(), CalibrationFileStage(), ReportStage()),
     sensors=("accel", "gyro"),
+    summary=summary,
 )
 
 __all__ = ["PIPELINE", "ImuIntrinsicsConfig", "ReportSection"]

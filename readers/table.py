@@ -5,7 +5,8 @@ Column layouts (time in seconds):
 - 4 columns ``t x y z``: one sensor, named by the input (``--input accel=FILE``);
 - 7 columns ``t ax ay az gx gy gz``: accelerometer and gyroscope;
 - 6 columns ``ax ay az gx gy gz`` or 3 columns ``x y z``: no time; samples are taken as evenly
-  spaced at ``rate_hz``, which must then be given.
+  spaced at ``rate_hz``, which must then be given for 6 columns; without it a 3-column table's
+  "time" is the row number (enough for calibrations that need no time, like the magnetometer's).
 
 Values are kept as recorded (units ``as recorded``): a pipeline that needs SI works out the
 scale from the data and states it.
@@ -137,14 +138,17 @@ def read_table(path: Path, options: TableOptions = TableOptions()) -> Dataset:
                     path, f"the median time step is {median:.6g}, which looks like {guess}, not seconds",
                     field="t", hint="give the time in seconds, or set input.time_scale (1e-3 for ms, 1e-6 for us)",
                 )
-    else:
-        if options.rate_hz is None:
-            raise InputError(
-                path, f"has {ncols} columns and no time column",
-                hint="add a first column t in seconds, or set input.rate_hz to the sample rate",
-            )
+    elif options.rate_hz is not None:
         t = np.arange(len(data)) / float(options.rate_hz)
         values = data
+    elif ncols == 3:  # x y z samples without time (a magnetometer's, say): the row number stands in
+        t = np.arange(len(data), dtype=float)
+        values = data
+    else:
+        raise InputError(
+            path, f"has {ncols} columns and no time column",
+            hint="add a first column t in seconds, or set input.rate_hz to the sample rate",
+        )
 
     source = f"{path.name} columns {' '.join(names)}" + (" (header: " + " ".join(header) + ")" if header else "")
     streams: list[Stream] = []
