@@ -1,19 +1,33 @@
 """Readers: each turns one log or table format into a :class:`calibgraph.dataset.Dataset`.
 
-:func:`read_input` picks the reader from the file's content and name.
+Every reader is a module here with ``FORMAT`` (a short name), ``sniff(path) -> bool`` (does the
+file look like this format: name and first bytes) and ``read(path, options) -> Dataset``.
+:func:`read_input` asks them in the order of ``READERS`` and falls back to numeric tables.
 """
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 from calibgraph.dataset import Dataset
 from calibgraph.errors import InputError
 from calibgraph.readers.table import TableOptions, read_table
 
-__all__ = ["read_input", "TableOptions"]
+__all__ = ["read_input", "TableOptions", "READERS"]
 
-_NOT_YET = {".ulg": "PX4 ULog", ".bin": "ArduPilot DataFlash", ".bag": "ROS 1 bag", ".mcap": "ROS 2 MCAP bag", ".db3": "ROS 2 bag"}
+# Modules tried in turn; the first whose sniff() accepts the file reads it.
+READERS: tuple[str, ...] = (
+    "calibgraph.readers.tlog",
+)
+
+
+def _reader_for(path: Path):
+    for name in READERS:
+        module = importlib.import_module(name)
+        if module.sniff(path):
+            return module
+    return None
 
 
 def read_input(path: str | Path, options: TableOptions = TableOptions()) -> Dataset:
@@ -21,20 +35,17 @@ def read_input(path: str | Path, options: TableOptions = TableOptions()) -> Data
     path = Path(path)
     if not path.exists():
         raise InputError(path, "no such file", hint="check the path given to --input")
-    if path.is_dir():
+    if path.is_dir() and not any(importlib.import_module(n).sniff(path) for n in READERS):
         raise InputError(path, "is a folder, not a file", hint="name the log or table file itself")
-    if path.stat().st_size == 0:
+    if path.is_file() and path.stat().st_size == 0:
         raise InputError(path, "file is empty", hint="record again or pass the complete file")
-    if path.suffix.lower() in _NOT_YET:
-        raise InputError(path, f"{_NOT_YET[path.suffix.lower()]} logs are not read yet",
-                         hint="convert to a table 't x y z' or a MAVLink tlog")
-    from calibgraph.readers.tlog import looks_like_tlog, read_tlog
-
-    if looks_like_tlog(path):
-        dataset = read_tlog(path)
-        if options.sensor is not None:
-            dataset.streams = [s for s in dataset.streams if s.sensor == options.sensor]
-            if not dataset.streams:
-                raise InputError(path, f"holds no {options.sensor} stream")
-        return dataset
-    return read_table(path, options)
+    reader = _reader_for(path)
+    if reader is None:
+        return read_table(path, options)
+    dataset = reader.read(path, options)
+    if options.sensor is not None:
+        dataset.streams = [s for s in dataset.streams if s.sensor == options.sensor]
+        if not dataset.streams:
+            raise InputError(path, f"holds no {options.sensor} stream",
+                             hint="see the streams it holds with `calibgraph inspect`")
+    return dataset

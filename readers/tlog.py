@@ -308,3 +308,15 @@ def read_tlog(path: Path) -> Dataset:
         notes.append(f"{path}: the file ends inside a record; dropped its last {scan.truncated_bytes} bytes")
     streams = _streams(path, scan, notes)
     return Dataset(streams=streams, inputs=[InputFile.of(path, "tlog")], notes=notes)
+
+
+# The reader protocol of calibgraph.readers (see its docstring).
+FORMAT = "tlog"
+
+
+def sniff(path: Path) -> bool:
+    return Path(path).is_file() and looks_like_tlog(Path(path))
+
+
+def read(path: Path, options: Any = None) -> Dataset:
+    return read_tlog(Path(path))
