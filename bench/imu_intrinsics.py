@@ -18,9 +18,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 ACC = ROOT / "tests" / "data" / "xsens" / "xsens_acc.mat.gz"
+GYRO = ROOT / "tests" / "data" / "xsens" / "xsens_gyro.mat.gz"
 GRAVITY = 9.81744
 # imu_tk's accelerometer step (detection sweep included) on this recording, 2 cores
-REFERENCE_S = {"accelerometer (sweep included)": 0.25}
+REFERENCE_S = {"accelerometer (sweep included)": 0.25, "gyroscope": 0.24, "both sensors": 0.5}  # both: the two stages and the joint refinement
 REFERENCE_PROCESS_S = 0.6  # imu_tk's whole process on this recording
 
 
@@ -34,22 +35,41 @@ def _time(fn, repeat: int) -> list[float]:
 
 
 def main() -> int:
+    import logging
+
+    logging.getLogger("calibgraph").setLevel(logging.ERROR)  # the stages log their progress
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=15)
     args = parser.parse_args()
 
     from calibgraph.pipelines.imu_intrinsics import ImuIntrinsicsConfig
-    from calibgraph.pipelines.stages.accel_calibration import calibrate
+    from calibgraph.pipelines.stages import accel_calibration, gyro_calibration, imu_joint
     from calibgraph.readers import TableOptions, read_input
 
     stream = read_input(ACC, TableOptions(sensor="accel")).get("accel")
+    gyro = read_input(GYRO, TableOptions(sensor="gyro")).get("gyro")
     cfg = ImuIntrinsicsConfig(pipeline="imu_intrinsics", gravity=GRAVITY, static={"init_duration": 50})
 
-    def accel() -> None:
-        calibrate(stream, gravity=GRAVITY, static=cfg.static, accel=cfg.accelerometer, solver=cfg.solver)
+    def accel():
+        return accel_calibration.calibrate(stream, gravity=GRAVITY, static=cfg.static, accel=cfg.accelerometer,
+                                           solver=cfg.solver)
 
-    accel()  # warm up imports and caches
-    stages = {"accelerometer (sweep included)": _time(accel, args.repeat)}
+    accel_result = accel()  # also warms up imports and caches
+
+    def gyro_stage():
+        return gyro_calibration.calibrate(gyro, stream, accel_result, static=cfg.static, cfg=cfg.gyroscope,
+                                          solver=cfg.solver)
+
+    gyro_result = gyro_stage()
+
+    def both() -> None:
+        a = accel()
+        g = gyro_calibration.calibrate(gyro, stream, a, static=cfg.static, cfg=cfg.gyroscope, solver=cfg.solver)
+        imu_joint.refine(stream, a, g, solver=cfg.solver)
+
+    del gyro_result
+    stages = {"accelerometer (sweep included)": _time(accel, args.repeat), "gyroscope": _time(gyro_stage, args.repeat),
+              "both sensors": _time(both, args.repeat)}
     print(f"Xsens MTi recording: {stream.count} samples, {len(cfg.static.multipliers)} detector multipliers\n")
     print(f"{'stage':34s} {'median s':>9s} {'best s':>8s} {'samples/s':>11s} {'reference s':>12s} {'ratio':>7s}")
     ok = True
@@ -61,11 +81,11 @@ def main() -> int:
 
     exe = Path(sys.executable).parent / "calibgraph"
     out = Path("/tmp") / "calibgraph-bench-out"
-    cmd = [str(exe), "run", "imu_intrinsics", "--input", f"accel={ACC}", "--out", str(out), "-q",
+    cmd = [str(exe), "run", "imu_intrinsics", "--input", f"accel={ACC}", "--input", f"gyro={GYRO}", "--out", str(out), "-q",
            "--set", f"gravity={GRAVITY}", "--set", "static.init_duration=50", "--set", "report.plots=false"]
     process = _time(lambda: subprocess.run(cmd, check=True, capture_output=True), 3)
     med = statistics.median(process)
-    print(f"{'whole process, no plots':34s} {med:9.4f} {min(process):8.4f} {'':>11s} {REFERENCE_PROCESS_S:12.3f} "
+    print(f"{'whole calibgraph run, no plots':34s} {med:9.4f} {min(process):8.4f} {'':>11s} {REFERENCE_PROCESS_S:12.3f} "
           f"{med / REFERENCE_PROCESS_S:7.3f}")
     print("\ntarget: each stage at most half the reference (ratio <= 0.5):", "met" if ok else "NOT met")
     return 0

@@ -64,13 +64,22 @@ def _command_modules() -> list:
     return modules
 
 
+class _StderrHandler(logging.Handler):
+    """Progress and warnings to whatever sys.stderr is at the time (tests swap it)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            print(self.format(record), file=sys.stderr, flush=True)
+        except (ValueError, OSError):  # stderr closed
+            pass
+
+
 def _setup_logging(quiet: bool) -> None:
-    handler = logging.StreamHandler(sys.stderr)
+    handler = _StderrHandler()
     handler.setFormatter(logging.Formatter("%(message)s"))
     root = logging.getLogger("calibgraph")
     root.handlers[:] = [handler]
     root.setLevel(logging.WARNING if quiet else logging.INFO)
-    root.propagate = False
 
 
 def _cmd_run(args) -> int:

@@ -76,7 +76,7 @@ class FactorEntry(Strict):
 
 class SolverConfig(Strict):
     max_iterations: int = Field(100, ge=1)
-    relative_tolerance: float = Field(1e-10, gt=0)
+    relative_tolerance: float = Field(1e-8, gt=0)
 
 
 def _set_dotted(raw: dict, dotted: str, value: Any, source: str) -> None:

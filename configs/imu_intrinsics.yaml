@@ -52,7 +52,7 @@ joint:
 
 solver:
   max_iterations: 100
-  relative_tolerance: 1.0e-10
+  relative_tolerance: 1.0e-8     # stop when an iteration lowers the cost by less than this share
 
 report:
   plots: true             # write report.html with its PNG plots

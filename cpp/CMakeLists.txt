@@ -27,7 +27,8 @@ nanobind_add_module(_core NB_STATIC
   src/triad_norm.cpp
   src/gyro_integration.cpp)
 target_include_directories(_core PRIVATE src)
-target_link_libraries(_core PRIVATE Eigen3::Eigen)
-target_compile_options(_core PRIVATE -O2)
+find_package(Threads REQUIRED)
+target_link_libraries(_core PRIVATE Eigen3::Eigen Threads::Threads)
+target_compile_options(_core PRIVATE -O3)
 
 install(TARGETS _core LIBRARY DESTINATION calibgraph)

@@ -50,6 +50,40 @@ def _is_number(token: str) -> bool:
         return False
 
 
+def _fast_parse(path: Path) -> tuple[list[str] | None, np.ndarray] | None:
+    """The whole table through numpy's C parser, or None where anything is unusual (the line by
+    line reader then finds and names the problem)."""
+    try:
+        with _open_text(path) as handle:
+            text = handle.read()
+    except (OSError, EOFError, gzip.BadGzipFile):
+        return None
+    lines = text.splitlines()
+    first = next((i for i, line in enumerate(lines) if line.split("#", 1)[0].strip()), None)
+    if first is None:
+        return None
+    head = lines[first].split("#", 1)[0].strip()
+    tokens = [t for t in _SPLIT.split(head) if t]
+    header = None if all(_is_number(t) for t in tokens) else tokens
+    skip = first + (1 if header else 0)
+    sample = next((line for line in lines[skip:] if line.split("#", 1)[0].strip()), "")
+    delimiter = "," if "," in sample else ";" if ";" in sample else None
+    try:
+        data = np.loadtxt(lines[skip:], comments="#", delimiter=delimiter, ndmin=2, dtype=float)
+    except ValueError:
+        return None
+    if data.size == 0:
+        return None
+    return header, data
+
+
+def _clean(data: np.ndarray) -> bool:
+    """A table with nothing to report: a known layout, finite values, increasing time."""
+    if data.shape[1] not in (3, 4, 6, 7) or not np.isfinite(data).all():
+        return False
+    return data.shape[1] not in (4, 7) or bool(np.all(np.diff(data[:, 0]) > 0))
+
+
 def _read_rows(path: Path) -> tuple[list[str] | None, list[int], list[list[str]]]:
     """Header (or None), the line numbers of data rows, and their tokens."""
     header: list[str] | None = None
@@ -86,6 +120,10 @@ def read_table(path: Path, options: TableOptions = TableOptions()) -> Dataset:
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "no such file")
+    fast = _fast_parse(path)
+    if fast is not None and _clean(fast[1]):
+        header, data = fast
+        return _to_dataset(path, options, header, data, None)
     header, numbers, rows = _read_rows(path)
     if not rows:
         raise InputError(path, "has no data rows", hint="expected numeric columns 't x y z' or 't ax ay az gx gy gz'")
@@ -111,6 +149,16 @@ def read_table(path: Path, options: TableOptions = TableOptions()) -> Dataset:
                 if not _is_number(tok):
                     raise InputError(path, f"line {number} has '{tok}', not a number", field=name) from None
         raise
+    return _to_dataset(path, options, header, data, numbers)
+
+
+def _to_dataset(path: Path, options: TableOptions, header: list[str] | None, data: np.ndarray,
+                numbers: list[int] | None) -> Dataset:
+    """Streams of a parsed table; ``numbers`` are the file's line numbers of the rows (for messages)."""
+    ncols = data.shape[1]
+    names = _column_names(ncols, options.sensor)
+    if numbers is None:  # the fast path: clean data, so no message below needs the file's line numbers
+        numbers = list(range(1, len(data) + 1))
     bad = ~np.isfinite(data)
     if bad.any():
         row, col = np.argwhere(bad)[0]

@@ -1,15 +1,18 @@
 #include "gyro_integration.h"
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
+#include <thread>
+#include <vector>
 #include <unsupported/Eigen/AutoDiff>
 
 namespace calibgraph {
 namespace {
 
-constexpr int kMaxParams = 12;
-using Deriv = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxParams, 1>;
-using Dual = Eigen::AutoDiffScalar<Deriv>;
+// Forward-mode dual numbers with a fixed number of derivatives: 9 (T with 3 terms) or 12 (6 terms).
+template <int N>
+using Dual = Eigen::AutoDiffScalar<Eigen::Matrix<double, N, 1>>;
 
 template <typename S>
 using Vec3 = Eigen::Matrix<S, 3, 1>;
@@ -93,12 +96,36 @@ Quat<S> integrate(const double* t, const double* raw, std::int64_t begin, std::i
   return q;
 }
 
+template <int N>
+void pair_jacobians(const double* t, const double* raw, const std::int64_t* begin, const std::int64_t* end,
+                    std::size_t pairs, const double* u0, const double* u1, const double* theta,
+                    const double* basis, std::size_t m, double* r, double* jac, double* rot) {
+  using D = Dual<N>;
+  D th[N];
+  for (int k = 0; k < N; ++k) th[k] = D(theta[k], N, k);
+  const Calibration<D> cal = calibration<D>(th, basis, m);
+  for (std::size_t p = 0; p < pairs; ++p) {
+    const Mat3<D> R = rotation<D>(integrate<D>(t, raw, begin[p], end[p], cal));
+    for (int i = 0; i < 3; ++i) {
+      D acc(-u1[3 * p + i]);
+      for (int j = 0; j < 3; ++j) acc += R(j, i) * u0[3 * p + j];  // (R^T u0)_i
+      r[3 * p + i] = acc.value();
+      for (int k = 0; k < N; ++k) jac[(3 * p + i) * N + k] = acc.derivatives()[k];
+    }
+    if (rot != nullptr)
+      for (int i = 0; i < 9; ++i) rot[9 * p + i] = R(i / 3, i % 3).value();
+  }
+}
+
 }  // namespace
 
-void gyro_pair_residuals(const double* t, const double* raw, const std::int64_t* begin, const std::int64_t* end,
-                         std::size_t pairs, const double* u0, const double* u1, const double* theta,
-                         const double* basis, std::size_t m, double* r, double* jac, double* rot) {
-  const std::size_t np = m + 6;
+namespace {
+
+void serial_pair_residuals(const double* t, const double* raw, const std::int64_t* begin,
+                           const std::int64_t* end, std::size_t pairs, const double* u0, const double* u1,
+                           const double* theta, const double* basis, std::size_t m, double* r, double* jac,
+                           double* rot) {
+  const std::size_t np = m + 6;  // 9 or 12 (checked by the binding)
   if (jac == nullptr) {
     const Calibration<double> cal = calibration<double>(theta, basis, m);
     for (std::size_t p = 0; p < pairs; ++p) {
@@ -111,21 +138,45 @@ void gyro_pair_residuals(const double* t, const double* raw, const std::int64_t*
     }
     return;
   }
-  Dual th[kMaxParams];
-  for (std::size_t k = 0; k < np; ++k) th[k] = Dual(theta[k], static_cast<int>(np), static_cast<int>(k));
-  const Calibration<Dual> cal = calibration<Dual>(th, basis, m);
-  for (std::size_t p = 0; p < pairs; ++p) {
-    const Mat3<Dual> R = rotation<Dual>(integrate<Dual>(t, raw, begin[p], end[p], cal));
-    for (int i = 0; i < 3; ++i) {
-      Dual acc(-u1[3 * p + i]);
-      for (int j = 0; j < 3; ++j) acc += R(j, i) * Dual(u0[3 * p + j]);  // (R^T u0)_i
-      r[3 * p + i] = acc.value();
-      const Deriv& d = acc.derivatives();
-      for (std::size_t k = 0; k < np; ++k) jac[(3 * p + i) * np + k] = d.size() ? d[k] : 0.0;
-    }
-    if (rot != nullptr)
-      for (int i = 0; i < 9; ++i) rot[9 * p + i] = R(i / 3, i % 3).value();
+  if (np == 12) {
+    pair_jacobians<12>(t, raw, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
+  } else {
+    pair_jacobians<9>(t, raw, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
   }
+}
+
+}  // namespace
+
+void gyro_pair_residuals(const double* t, const double* raw, const std::int64_t* begin, const std::int64_t* end,
+                         std::size_t pairs, const double* u0, const double* u1, const double* theta,
+                         const double* basis, std::size_t m, double* r, double* jac, double* rot) {
+  // Pairs are independent: split them over the cores, by integration steps, when there is enough work.
+  std::int64_t steps = 0;
+  for (std::size_t p = 0; p < pairs; ++p) steps += end[p] - begin[p];
+  const unsigned cores = std::max(1u, std::min(4u, std::thread::hardware_concurrency()));
+  const std::int64_t per_step_work = jac != nullptr ? 4000 : 40000;  // steps worth a thread
+  const unsigned workers = static_cast<unsigned>(
+      std::max<std::int64_t>(1, std::min<std::int64_t>(cores, steps / per_step_work)));
+  if (workers <= 1 || pairs < 2) {
+    serial_pair_residuals(t, raw, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
+    return;
+  }
+  const std::size_t np = m + 6;
+  std::vector<std::thread> threads;
+  std::size_t first = 0;
+  std::int64_t done = 0;
+  for (unsigned w = 0; w < workers && first < pairs; ++w) {
+    std::size_t last = first;
+    const std::int64_t target = steps * (w + 1) / workers;
+    while (last < pairs && (done < target || last == first)) done += end[last] - begin[last], ++last;
+    if (w + 1 == workers) last = pairs;
+    const std::size_t count = last - first;
+    threads.emplace_back(serial_pair_residuals, t, raw, begin + first, end + first, count, u0 + 3 * first,
+                         u1 + 3 * first, theta, basis, m, r + 3 * first,
+                         jac != nullptr ? jac + 3 * np * first : nullptr, rot != nullptr ? rot + 9 * first : nullptr);
+    first = last;
+  }
+  for (auto& thread : threads) thread.join();
 }
 
 void integrate_attitude(const double* t, const double* raw, std::size_t n, const double* theta,

@@ -98,7 +98,7 @@ NB_MODULE(_core, mod) {
         require(u0.shape(0) == pairs && u0.shape(1) == 3 && u1.shape(0) == pairs && u1.shape(1) == 3,
                 "u0 and u1 must have shape (P, 3)");
         require(basis.shape(1) == 3 && basis.shape(2) == 3, "basis must have shape (m, 3, 3)");
-        require(theta.shape(0) == m + 6 && m + 6 <= 12, "theta must have m + 6 <= 12 entries");
+        require(theta.shape(0) == m + 6 && (m == 3 || m == 6), "theta must have m + 6 entries, m = 3 or 6");
         for (std::size_t p = 0; p < pairs; ++p)
           require(begin.data()[p] >= 0 && begin.data()[p] < end.data()[p] &&
                       static_cast<std::size_t>(end.data()[p]) < n,

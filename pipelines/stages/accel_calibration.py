@@ -327,6 +327,9 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
     before = float(np.sqrt(np.mean((gravity - np.linalg.norm(rows, axis=1)) ** 2)))
     after = float(np.sqrt(np.mean((gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)) ** 2)))
     log.info("accelerometer: kept multiplier %g (%d intervals); rms %.3g -> %.3g m/s^2", m, len(intervals), before, after)
+    for start, duration in intervals.too_short:
+        log.warning("accelerometer: a still period at t = %.2f s lasts %.2f s, shorter than static.min_duration = %g s: "
+                    "not used as a pose", start, duration, static.min_duration)
     return AccelResult(
         phys, phys_cov, prescale, intervals, after, before, sigma, variance_factor, sweep,
         result.iterations, result.converged, accel.residual, gravity, detector,

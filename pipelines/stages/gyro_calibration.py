@@ -148,6 +148,7 @@ def make_pairs(gyro: Stream, accel: Stream, accel_result: AccelResult, min_gap: 
     gs = np.searchsorted(tg, ta0, side="left")
     ge = np.searchsorted(tg, ta1, side="right")
     sat = saturated(gyro.values)
+    gap_limit = 10.0 * float(np.median(np.diff(tg)))
     begin, end, index, dropped = [], [], [], []
     for i in range(len(iv) - 1):
         b, e = ge[i] - 1, gs[i + 1]
@@ -158,7 +159,7 @@ def make_pairs(gyro: Stream, accel: Stream, accel_result: AccelResult, min_gap: 
         if e - b < min_gap:
             dropped.append(f"{where}: only {e - b} gyroscope samples between the poses")
             continue
-        if np.max(np.diff(tg[b : e + 1])) > 10 * np.median(np.diff(tg)):
+        if np.max(np.diff(tg[b : e + 1])) > gap_limit:
             dropped.append(f"{where}: a gap of {np.max(np.diff(tg[b:e + 1])):.3f} s in the gyroscope's samples")
             continue
         if sat[b : e + 1].any():
@@ -180,7 +181,7 @@ def _pair_cost(t, raw, pairs: Pairs, u: np.ndarray, theta: np.ndarray) -> float:
 
 
 def initial_scale(t: np.ndarray, raw: np.ndarray, pairs: Pairs, u: np.ndarray, b0: np.ndarray) -> float:
-    """One scale for the three axes: a log-spaced search on the pair residuals, then golden section.
+    """One scale for the three axes: a log-spaced search on the pair residuals, then a parabola.
 
     The search starts from the ratio of the angle between the gravity directions to the
     integrated raw rate (a lower bound: turns about gravity are not seen)."""
@@ -196,23 +197,15 @@ def initial_scale(t: np.ndarray, raw: np.ndarray, pairs: Pairs, u: np.ndarray, b
         theta = MODEL.pack(np.zeros(MODEL.m), np.full(3, np.exp(log_s)), b0)
         return _pair_cost(t, raw, pairs, u, theta)
 
-    grid = np.log(ratio) + np.linspace(np.log(0.5), np.log(8.0), 25)
-    costs = [cost(g) for g in grid]
-    k = int(np.argmin(costs))
-    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
-    golden = (np.sqrt(5.0) - 1.0) / 2.0
-    a, b = hi - golden * (hi - lo), lo + golden * (hi - lo)
-    fa, fb = cost(a), cost(b)
-    for _ in range(20):
-        if fa < fb:
-            hi, b, fb = b, a, fa
-            a = hi - golden * (hi - lo)
-            fa = cost(a)
-        else:
-            lo, a, fa = a, b, fb
-            b = lo + golden * (hi - lo)
-            fb = cost(b)
-    return float(np.exp((lo + hi) / 2.0))
+    grid = np.log(ratio) + np.linspace(np.log(0.5), np.log(8.0), 13)
+    costs = np.array([cost(g) for g in grid])
+    k = int(np.clip(np.argmin(costs), 1, len(grid) - 2))
+    # a parabola through the best point and its neighbours (in log scale); the solver refines it
+    c0, c1, c2 = costs[k - 1 : k + 2]
+    h = grid[1] - grid[0]
+    curvature = c0 - 2.0 * c1 + c2
+    step = 0.5 * h * (c0 - c2) / curvature if curvature > 0 else 0.0
+    return float(np.exp(grid[k] + np.clip(step, -h, h)))
 
 
 def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static, cfg, solver) -> GyroResult:
@@ -244,6 +237,14 @@ def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static,
         raise InputError(gyro.path, "fewer than 10 gyroscope samples in the initial still period",
                          field="static.init_duration")
     b0 = raw[init].mean(axis=0)
+    still_spread = float(np.linalg.norm(raw[init].std(axis=0)))
+    moving = max(float(np.max(np.linalg.norm(raw[b : e + 1] - b0, axis=1))) for b, e in zip(pairs.begin, pairs.end))
+    if moving < 20.0 * still_spread:
+        raise ObservabilityError(
+            f"{gyro.path}: the gyroscope shows no motion between the static poses (its largest rate there is "
+            f"{moving / max(still_spread, 1e-300):.1f}x its still noise) while the accelerometer sees the poses "
+            "change: check that this gyroscope belongs to the same sensor and recording"
+        )
     s = initial_scale(t, raw, pairs, u, b0)
     units = gyro.units if gyro.units not in ("as recorded", "counts") else _units_of(s)
     if units == "rad/s":

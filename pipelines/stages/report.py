@@ -5,14 +5,26 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from calibgraph.dataset import Stream
+from calibgraph.pipelines.base import ReportSection
 
-from calibgraph.dataset import Stream  # noqa: E402
-from calibgraph.pipelines.base import ReportSection  # noqa: E402
+
+class _LazyPyplot:
+    """matplotlib.pyplot, imported (with the Agg backend) on first use: a run without plots,
+    and every other command, starts without paying for it."""
+
+    def __getattr__(self, name):
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot
+
+        return getattr(matplotlib.pyplot, name)
+
+
+plt = _LazyPyplot()
 
 COLORS = ("#d62728", "#2ca02c", "#1f77b4")
 

@@ -26,6 +26,7 @@ class StaticIntervals:
     ends: np.ndarray
     multiplier: float
     threshold: float
+    too_short: tuple[tuple[float, float], ...] = ()  # (t_start, duration) of still runs dropped as too short
 
     def __len__(self) -> int:
         return len(self.starts)
@@ -107,4 +108,7 @@ class StaticDetector:
         starts, ends = runs(self.statistic < threshold)
         durations = self.t[np.maximum(ends - 1, starts)] - self.t[starts]
         keep = durations >= min_duration
-        return StaticIntervals(starts[keep], ends[keep], multiplier, threshold)
+        # runs of at least a quarter window that were still too short to be a pose
+        short = ~keep & (ends - starts >= max(3, self.half_window // 2))
+        dropped = tuple((float(self.t[s] - self.t[0]), float(d)) for s, d in zip(starts[short], durations[short]))
+        return StaticIntervals(starts[keep], ends[keep], multiplier, threshold, dropped)
