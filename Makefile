@@ -23,6 +23,7 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/calibgraph run configs/imu_intrinsics.yaml \
 	  --input accel=tests/data/xsens/xsens_acc.mat.gz \
+	  --input gyro=tests/data/xsens/xsens_gyro.mat.gz \
 	  --set gravity=9.81744 --set static.init_duration=50 \
 	  --reference tests/data/xsens/factory_calibration.yaml \
 	  --out $(DEMO_OUT)
