@@ -177,9 +177,13 @@ def _triad_yaml(result, names, sigma_T, units: dict) -> dict:
     }
 
 
+def _per(units: str) -> str:
+    return {"counts": "count"}.get(units, units)
+
+
 def gyroscope_yaml(result: gyro_calibration.GyroResult, units: str) -> dict:
     data = _triad_yaml(result, gyro_calibration.MODEL.names, result.sigma_T(),
-                       {"raw": units, "calibrated": "rad/s", "K": f"rad/s per {units}", "b": units, "T": "1"})
+                       {"raw": units, "calibrated": "rad/s", "K": f"rad/s per {_per(units)}", "b": units, "T": "1"})
     data.update({
         "residual_rms_deg": result.residual_rms_deg,
         "residual_rms_deg_before": float(np.sqrt(np.mean(result.angles_before_deg**2))),
@@ -194,7 +198,7 @@ def gyroscope_yaml(result: gyro_calibration.GyroResult, units: str) -> dict:
 
 def accelerometer_yaml(result: accel_calibration.AccelResult, units: str) -> dict:
     data = _triad_yaml(result, accel_calibration.MODEL.names, result.sigma_T(),
-                       {"raw": units, "calibrated": "m/s^2", "K": f"m/s^2 per {units}", "b": units, "T": "1"})
+                       {"raw": units, "calibrated": "m/s^2", "K": f"m/s^2 per {_per(units)}", "b": units, "T": "1"})
     data.update({
         "residual_rms": float(result.residual_rms),
         "residual_rms_before": float(result.residual_rms_before),
@@ -221,9 +225,11 @@ class CalibrationFileStage:
         stream = ctx.results["accel_stream"]
         units = stream.units if stream.units != "as recorded" else result.prescale.units
         sensors = {"accelerometer": accelerometer_yaml(result, units)}
+        gyro_units = None
         if "gyroscope" in ctx.results:
             gyro, gstream = ctx.results["gyroscope"], ctx.results["gyro_stream"]
-            sensors["gyroscope"] = gyroscope_yaml(gyro, gstream.units if gstream.units != "as recorded" else gyro.prescale.units)
+            gyro_units = gstream.units if gstream.units != "as recorded" else gyro.prescale.units
+            sensors["gyroscope"] = gyroscope_yaml(gyro, gyro_units)
         if "joint" in ctx.results:
             joint = ctx.results["joint"]
             seq = ctx.results["sequential"]
@@ -234,7 +240,7 @@ class CalibrationFileStage:
                     "differs": joint.differs,
                     "accelerometer": {k: v for k, v in accelerometer_yaml(seq["accelerometer"], units).items()
                                       if k in ("T", "K", "b", "sigma")},
-                    "gyroscope": {k: v for k, v in gyroscope_yaml(seq["gyroscope"], "raw").items()
+                    "gyroscope": {k: v for k, v in gyroscope_yaml(seq["gyroscope"], gyro_units).items()
                                   if k in ("T", "K", "b", "sigma")},
                 }
         data = {
