@@ -132,3 +132,35 @@ class TriadModel:
     def sigma_T(self, sigma_p: np.ndarray) -> np.ndarray:
         """1-sigma of each entry of T from the 1-sigma of p (zero for fixed entries)."""
         return np.sqrt(np.tensordot(np.asarray(sigma_p) ** 2, np.abs(self.basis), axes=1))
+
+
+class CalibratedTriad:
+    """Accessors of an estimated calibration: ``theta`` (physical) and its covariance ``cov``,
+    for result classes that set ``model`` (a :class:`TriadModel`) as a class attribute."""
+
+    model: TriadModel
+    theta: np.ndarray
+    cov: np.ndarray
+
+    @property
+    def T(self) -> np.ndarray:
+        return self.model.T(self.theta)
+
+    @property
+    def K(self) -> np.ndarray:
+        return self.model.K(self.theta)
+
+    @property
+    def b(self) -> np.ndarray:
+        return self.model.b(self.theta)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
+
+    def sigma_T(self) -> np.ndarray:
+        return self.model.sigma_T(self.sigma[: self.model.m])
+
+    def apply(self, raw: np.ndarray) -> np.ndarray:
+        """Calibrated readings of raw (N, 3)."""
+        return self.model.apply(self.theta, raw)

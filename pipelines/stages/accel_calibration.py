@@ -26,7 +26,7 @@ from calibgraph.factors import Binding, get_factor
 from calibgraph.factors.robust import RowKernel
 from calibgraph.factors.triad_norm import TriadNormFactor
 from calibgraph.solver import SolveResult, levenberg_marquardt
-from calibgraph.triad import TriadModel
+from calibgraph.triad import CalibratedTriad, TriadModel
 from calibgraph.pipelines.stages.static_detection import StaticDetector, StaticIntervals
 
 log = logging.getLogger(__name__)
@@ -113,7 +113,8 @@ class SweepEntry:
 
 
 @dataclass
-class AccelResult:
+class AccelResult(CalibratedTriad):
+    model = MODEL
     theta: np.ndarray  # physical [alpha_yz, alpha_zy, alpha_zx, K_x, K_y, K_z, b_x, b_y, b_z]
     cov: np.ndarray  # its covariance (zeros on fixed components)
     prescale: Prescale
@@ -134,27 +135,6 @@ class AccelResult:
     row_sigma: np.ndarray
     kernel: RowKernel
 
-    @property
-    def T(self) -> np.ndarray:
-        return MODEL.T(self.theta)
-
-    @property
-    def K(self) -> np.ndarray:
-        return MODEL.K(self.theta)
-
-    @property
-    def b(self) -> np.ndarray:
-        return MODEL.b(self.theta)
-
-    @property
-    def sigma(self) -> np.ndarray:
-        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
-
-    def sigma_T(self) -> np.ndarray:
-        return MODEL.sigma_T(self.sigma[0:3])
-
-    def apply(self, raw: np.ndarray) -> np.ndarray:
-        return MODEL.apply(self.theta, raw)
 
 
 def free_mask(model: TriadModel, free: Sequence[str], section: str) -> np.ndarray:

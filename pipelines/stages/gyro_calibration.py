@@ -24,7 +24,7 @@ from calibgraph.factors.gyro_gravity import GyroGravityFactor
 from calibgraph.factors.zero_rate import ZeroRateFactor
 from calibgraph.pipelines.stages.accel_calibration import AccelResult, extra_factors, free_mask, global_test
 from calibgraph.solver import levenberg_marquardt
-from calibgraph.triad import TriadModel
+from calibgraph.triad import CalibratedTriad, TriadModel
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +66,8 @@ class Pairs:
 
 
 @dataclass
-class GyroResult:
+class GyroResult(CalibratedTriad):
+    model = MODEL
     theta: np.ndarray  # physical [t_xy, t_xz, t_yx, t_yz, t_zx, t_zy, K_x, K_y, K_z, b_x, b_y, b_z]
     cov: np.ndarray
     prescale: GyroPrescale
@@ -85,27 +86,6 @@ class GyroResult:
     def residual_rms_deg(self) -> float:
         return float(np.sqrt(np.mean(self.angles_after_deg**2)))
 
-    @property
-    def T(self) -> np.ndarray:
-        return MODEL.T(self.theta)
-
-    @property
-    def K(self) -> np.ndarray:
-        return MODEL.K(self.theta)
-
-    @property
-    def b(self) -> np.ndarray:
-        return MODEL.b(self.theta)
-
-    @property
-    def sigma(self) -> np.ndarray:
-        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
-
-    def sigma_T(self) -> np.ndarray:
-        return MODEL.sigma_T(self.sigma[: MODEL.m])
-
-    def apply(self, raw: np.ndarray) -> np.ndarray:
-        return MODEL.apply(self.theta, raw)
 
 
 def _units_of(s: float) -> str:

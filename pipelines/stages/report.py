@@ -122,28 +122,35 @@ def accel_report(out: Path, stream: Stream, result, reference: dict | None) -> R
     )
 
 
-def parameter_rows(result, reference: dict | None) -> list[tuple[str, str, str, str]]:
-    """(name, value, 1-sigma, reference) per accelerometer parameter, for tables."""
-    ref = (reference or {}).get("accelerometer", {})
+def triad_rows(result, section: str, reference: dict | None, units: str, si: str) -> list[tuple[str, str, str, str]]:
+    """(name, value, 1-sigma, reference) per parameter of a calibrated triad, for tables.
+
+    ``units`` are the raw reading's; where they are not SI (``si``), the scales are also shown
+    inverted (raw units per SI unit), as datasheets give them."""
+    ref = (reference or {}).get(section, {})
+    model, sig, sT = result.model, result.sigma, result.sigma_T()
+    m = model.m
     rows = []
-    sig = result.sigma
-    sT = result.sigma_T()
-    for i, j in ((0, 1), (0, 2), (1, 2)):
+    for i, j in zip(*np.nonzero(np.abs(model.basis).sum(axis=0))):
         refv = f"{ref['T'][i][j]:.4g}" if "T" in ref else ""
         rows.append((f"T[{i}][{j}]", f"{result.T[i, j]:+.6f}", f"{sT[i, j]:.2g}", refv))
     for k, axis in enumerate("xyz"):
-        kv, ks = result.K[k], sig[3 + k]
         refv = f"{ref['K'][k]:.6g}" if "K" in ref else ""
-        rows.append((f"K_{axis}", f"{kv:.6g}", f"{ks:.2g}", refv))
-    if result.prescale.units != "m/s^2":
+        rows.append((f"K_{axis}", f"{result.K[k]:.6g}", f"{sig[m + k]:.2g}", refv))
+    if units != si:
         for k, axis in enumerate("xyz"):
-            kv, ks = result.K[k], sig[3 + k]
+            kv, ks = result.K[k], sig[m + k]
             refv = f"{1.0 / ref['K'][k]:.2f}" if "K" in ref else ""
-            rows.append((f"1/K_{axis} [{result.prescale.units} per m/s²]", f"{1.0 / kv:.2f}", f"{ks / kv**2:.2g}", refv))
+            rows.append((f"1/K_{axis} [{units} per {si}]", f"{1.0 / kv:.2f}", f"{ks / kv**2:.2g}", refv))
     for k, axis in enumerate("xyz"):
         refv = f"{ref['b'][k]:.6g}" if "b" in ref else ""
-        rows.append((f"b_{axis}", f"{result.b[k]:.6g}", f"{sig[6 + k]:.2g}", refv))
+        rows.append((f"b_{axis}", f"{result.b[k]:.6g}", f"{sig[m + 3 + k]:.2g}", refv))
     return rows
+
+
+def parameter_rows(result, reference: dict | None) -> list[tuple[str, str, str, str]]:
+    """Rows of the accelerometer's table."""
+    return triad_rows(result, "accelerometer", reference, result.prescale.units, "m/s²")
 
 
 _CSS = """
@@ -224,25 +231,8 @@ def plot_attitude(path: Path, gyro: Stream, accel: Stream, accel_result, gyro_re
 
 
 def gyro_parameter_rows(result, reference: dict | None, units: str) -> list[tuple[str, str, str, str]]:
-    ref = (reference or {}).get("gyroscope", {})
-    rows, sig, sT = [], result.sigma, result.sigma_T()
-    for i in range(3):
-        for j in range(3):
-            if i != j:
-                refv = f"{ref['T'][i][j]:.4g}" if "T" in ref else ""
-                rows.append((f"T[{i}][{j}]", f"{result.T[i, j]:+.6f}", f"{sT[i, j]:.2g}", refv))
-    for k, axis in enumerate("xyz"):
-        refv = f"{ref['K'][k]:.6g}" if "K" in ref else ""
-        rows.append((f"K_{axis}", f"{result.K[k]:.6g}", f"{sig[6 + k]:.2g}", refv))
-    if units != "rad/s":
-        for k, axis in enumerate("xyz"):
-            kv, ks = result.K[k], sig[6 + k]
-            refv = f"{1.0 / ref['K'][k]:.1f}" if "K" in ref else ""
-            rows.append((f"1/K_{axis} [{units} per rad/s]", f"{1.0 / kv:.1f}", f"{ks / kv**2:.2g}", refv))
-    for k, axis in enumerate("xyz"):
-        refv = f"{ref['b'][k]:.6g}" if "b" in ref else ""
-        rows.append((f"b_{axis}", f"{result.b[k]:.6g}", f"{sig[9 + k]:.2g}", refv))
-    return rows
+    """Rows of the gyroscope's table."""
+    return triad_rows(result, "gyroscope", reference, units, "rad/s")
 
 
 def _table(rows, reference) -> str:
