@@ -19,6 +19,8 @@ __all__ = ["read_input", "TableOptions", "READERS"]
 # Modules tried in turn; the first whose sniff() accepts the file reads it.
 READERS: tuple[str, ...] = (
     "calibgraph.readers.tlog",
+    "calibgraph.readers.rosbag",
+    "calibgraph.readers.euroc",
 )
 
 
