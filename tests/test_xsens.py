@@ -73,3 +73,17 @@ def test_cli_run_writes_the_documented_results(tmp_path):
     for png in ("gravity_norm_error.png", "static_intervals.png", "detection_sweep.png"):
         assert png in html and (out / png).stat().st_size > 10_000
     assert not list(tmp_path.glob(".out.partial-*"))
+
+
+def test_vector_prior_speaks_physical_units_on_raw_counts():
+    """A datasheet prior on K_x (m/s^2 per count) holds it there, though the solver's variable
+    is the calibration of the prescaled reading."""
+    stream = read_input(XSENS_ACC, TableOptions(sensor="accel")).get("accel")
+    prior = {"name": "vector_prior", "params": {"components": ["K_x", "b_y"], "mean": [1 / 415.0, 33276.0],
+                                                "sigma": [1e-10, 1e-6]}}
+    cfg = ImuIntrinsicsConfig(pipeline="imu_intrinsics", gravity=XSENS_GRAVITY, static={"init_duration": 50},
+                              accelerometer={"factors": [prior]})
+    result = calibrate(stream, gravity=XSENS_GRAVITY, static=cfg.static, accel=cfg.accelerometer, solver=cfg.solver)
+    assert result.K[0] == pytest.approx(1 / 415.0, rel=1e-6)
+    assert result.b[1] == pytest.approx(33276.0, abs=1e-3)
+    assert abs(1.0 / result.K[1] - 413) < 3  # the others still come from the data
