@@ -33,6 +33,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/imu_intrinsics.py
+	$(BIN)/python bench/magnetometer.py
 
 clean:
 	rm -rf build $(DEMO_OUT) $(STAMP)

@@ -35,7 +35,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", "-q", action="store_true", help="print only the result table")
 
     sim = sub.add_parser("simulate", help="write a simulated recording with known truth")
-    sim.add_argument("config", nargs="?", default="simulate_imu", help="simulation config (default: simulate_imu)")
+    sim.add_argument("config", nargs="?", default="simulate_imu",
+                     help="simulation config (default: simulate_imu; also simulate_mag)")
     sim.add_argument("--out", "-o", required=True, type=Path, help="folder for session.tlog, session.txt, truth.yaml")
     sim.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides")
     sim.add_argument("--quiet", "-q", action="store_true")
@@ -93,7 +94,13 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from calibgraph.simulate import simulate_from_config
+    from calibgraph.config import load_raw
+
+    raw, _ = load_raw(args.config, args.overrides)
+    if raw.get("simulate") == "magnetometer_session":
+        from calibgraph.simulate_mag import simulate_from_config
+    else:
+        from calibgraph.simulate import simulate_from_config
 
     files = simulate_from_config(args.config, args.out, args.overrides)
     for f in files:

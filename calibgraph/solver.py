@@ -59,7 +59,11 @@ def levenberg_marquardt(
             for key in values.keys():
                 dim = dims[key]
                 damped.add(key, np.sqrt(lam) * np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
-            delta = damped.optimize()
+            try:
+                delta = damped.optimize()
+            except RuntimeError:  # indeterminant even with this damping: damp more
+                lam *= 10.0
+                continue
             candidate = values.retract(delta)
             new_error = graph.error(candidate)
             if np.isfinite(new_error) and new_error <= error:

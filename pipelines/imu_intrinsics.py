@@ -7,20 +7,16 @@ External Equipments", ICRA 2014. Config: ``configs/imu_intrinsics.yaml`` documen
 
 from __future__ import annotations
 
-import datetime as _dt
 import logging
 from typing import Literal, Union
 
 import numpy as np
 from pydantic import Field, field_validator
 
-import calibgraph
-from calibgraph.config import (
-    FactorEntry, GravityLocation, RobustConfig, SolverConfig, Strict, check_gravity, dump, gravity_value,
-)
-from calibgraph.output import dump_yaml
+from calibgraph.config import FactorEntry, GravityLocation, RobustConfig, SolverConfig, Strict, check_gravity, gravity_value
 from calibgraph.pipelines.base import Context, Pipeline, ReportSection
 from calibgraph.pipelines.stages import accel_calibration, gyro_calibration, imu_joint
+from calibgraph.pipelines.stages.results import text_table, triad_yaml, write_calibration
 from calibgraph.pipelines.stages.report import accel_report, gyro_parameter_rows, gyro_report, parameter_rows, write_html
 
 log = logging.getLogger("calibgraph")
@@ -109,14 +105,6 @@ class ImuIntrinsicsConfig(Strict):
     _check_gravity = field_validator("gravity", mode="before")(classmethod(lambda cls, v: check_gravity(v)))
 
 
-def _vec(a) -> list:
-    return [float(v) for v in np.asarray(a).ravel()]
-
-
-def _mat(a) -> list:
-    return [_vec(row) for row in np.asarray(a)]
-
-
 class AccelerometerStage:
     name = "accelerometer calibration"
 
@@ -163,26 +151,12 @@ class JointStage:
         ctx.results["joint"] = joint
 
 
-def _triad_yaml(result, names, sigma_T, units: dict) -> dict:
-    s = result.sigma
-    m = len(names) - 6
-    return {
-        "T": _mat(result.T),
-        "K": _vec(result.K),
-        "b": _vec(result.b),
-        "sigma": {"T": _mat(sigma_T), "K": _vec(s[m : m + 3]), "b": _vec(s[m + 3 :])},
-        "misalignment": {n: float(v) for n, v in zip(names[:m], result.theta[:m])},
-        "covariance": {"order": list(names), "matrix": _mat(result.cov)},
-        "units": units,
-    }
-
-
 def _per(units: str) -> str:
     return {"counts": "count"}.get(units, units)
 
 
 def gyroscope_yaml(result: gyro_calibration.GyroResult, units: str) -> dict:
-    data = _triad_yaml(result, gyro_calibration.MODEL.names, result.sigma_T(),
+    data = triad_yaml(result, gyro_calibration.MODEL.names, result.sigma_T(),
                        {"raw": units, "calibrated": "rad/s", "K": f"rad/s per {_per(units)}", "b": units, "T": "1"})
     data.update({
         "residual_rms_deg": result.residual_rms_deg,
@@ -197,7 +171,7 @@ def gyroscope_yaml(result: gyro_calibration.GyroResult, units: str) -> dict:
 
 
 def accelerometer_yaml(result: accel_calibration.AccelResult, units: str) -> dict:
-    data = _triad_yaml(result, accel_calibration.MODEL.names, result.sigma_T(),
+    data = triad_yaml(result, accel_calibration.MODEL.names, result.sigma_T(),
                        {"raw": units, "calibrated": "m/s^2", "K": f"m/s^2 per {_per(units)}", "b": units, "T": "1"})
     data.update({
         "residual_rms": float(result.residual_rms),
@@ -243,22 +217,8 @@ class CalibrationFileStage:
                     "gyroscope": {k: v for k, v in gyroscope_yaml(seq["gyroscope"], gyro_units).items()
                                   if k in ("T", "K", "b", "sigma")},
                 }
-        data = {
-            "calibgraph": calibgraph.__version__,
-            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "model": MODEL_TEXT,
-            "frames": "body FRD (the accelerometer's axes), world NED",
-            "static_intervals": len(result.intervals),
-            **sensors,
-            "inputs": [{"path": str(f.path), "sha256": f.sha256, "format": f.format} for f in ctx.dataset.inputs],
-            "streams": [s.describe() for s in ctx.dataset.streams],
-            "notes": list(ctx.dataset.notes),
-            "config": {"source": str(ctx.config_source), **dump(ctx.config)},
-        }
-        (ctx.out / "calibration.yaml").write_text(
-            "# calibgraph result. " + MODEL_TEXT + "\n" + dump_yaml(data), encoding="utf-8"
-        )
-        ctx.results["calibration"] = data
+        write_calibration(ctx, MODEL_TEXT, "body FRD (the accelerometer's axes), world NED",
+                          {"static_intervals": len(result.intervals), **sensors})
 
 
 class ReportStage:
@@ -275,25 +235,17 @@ class ReportStage:
         write_html(ctx.out / "report.html", "IMU intrinsics", ctx.results["calibration"], ctx.report)
 
 
-def _table(title: str, rows, reference: bool) -> list[str]:
-    header = (title, "value", "1-sigma") + (("reference",) if reference else ())
-    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
-    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths)).rstrip()]
-    lines += ["  ".join(str(c).ljust(w) for c, w in zip(row[: len(header)], widths)).rstrip() for row in rows]
-    return lines
-
-
 def summary(ctx: Context) -> str:
     """Tables of the parameters with their 1-sigma (and the reference, if one was given)."""
     accel = ctx.results["accelerometer"]
     ref = ctx.reference is not None
-    lines = _table("accelerometer", parameter_rows(accel, ctx.reference), ref)
+    lines = text_table("accelerometer", parameter_rows(accel, ctx.reference), ref)
     lines.append(f"static intervals: {len(accel.intervals)}   gravity-norm residual RMS: {accel.residual_rms:.4g} m/s^2 "
                  f"(before {accel.residual_rms_before:.4g})\n")
     if "gyroscope" in ctx.results:
         gyro, stream = ctx.results["gyroscope"], ctx.results["gyro_stream"]
         units = stream.units if stream.units != "as recorded" else gyro.prescale.units
-        lines += _table("gyroscope", gyro_parameter_rows(gyro, ctx.reference, units), ref)
+        lines += text_table("gyroscope", gyro_parameter_rows(gyro, ctx.reference, units), ref)
         lines.append(f"pose pairs: {len(gyro.pairs.begin)}   gravity-direction residual RMS: {gyro.residual_rms_deg:.3f} deg "
                      f"(before {np.sqrt(np.mean(gyro.angles_before_deg ** 2)):.3f})"
                      + ("   estimate: joint" if "joint" in ctx.results else "") + "\n")

@@ -86,3 +86,10 @@ def test_bad_override_syntax_and_missing_config(tmp_path):
 def test_validate_missing_pipeline_key():
     with pytest.raises(ConfigError, match="pipeline: required key is missing"):
         validate(ImuIntrinsicsConfig, {}, "x.yaml")
+
+
+def test_simulate_mag_yaml_matches_its_defaults():
+    from calibgraph.simulate_mag import MagSimulateConfig
+
+    raw = yaml.safe_load((ROOT / "configs" / "simulate_mag.yaml").read_text())
+    assert MagSimulateConfig.model_validate(raw).model_dump(mode="json") == MagSimulateConfig().model_dump(mode="json")

@@ -46,13 +46,14 @@ class Prescale:
     def apply(self, raw: np.ndarray) -> np.ndarray:
         return (raw - self.b0) * self.K0
 
-    def affine(self) -> tuple[np.ndarray, np.ndarray]:
-        """physical theta = offset + scale * theta over the prescaled reading (see compose)."""
-        return np.concatenate([np.ones(3), self.K0, 1.0 / self.K0]), np.concatenate([np.zeros(6), self.b0])
+    def affine(self, m: int = 3) -> tuple[np.ndarray, np.ndarray]:
+        """physical theta = offset + scale * theta over the prescaled reading (see compose), for
+        a T of ``m`` misalignment terms."""
+        return np.concatenate([np.ones(m), self.K0, 1.0 / self.K0]), np.concatenate([np.zeros(m + 3), self.b0])
 
-    def compose(self, theta: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def compose(self, theta: np.ndarray, cov: np.ndarray, m: int = 3) -> tuple[np.ndarray, np.ndarray]:
         """Physical parameters of raw: T K (K0 (raw - b0) - b) = T (K K0) (raw - (b0 + b / K0))."""
-        scale, offset = self.affine()
+        scale, offset = self.affine(m)
         return offset + scale * theta, cov * np.outer(scale, scale)
 
 
@@ -220,7 +221,7 @@ def global_test(tests: Sequence[tuple[float, int]]) -> float:
     return scale
 
 
-def _interval_variance_factor(
+def interval_variance_factor(
     residuals: np.ndarray, sigma: np.ndarray, group: np.ndarray, params: int, kernel: RowKernel
 ) -> float:
     """A-posteriori variance factor of the per-interval mean residuals.
@@ -298,7 +299,7 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
     if accel.residual == "sample":
         residuals = gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)
         kernel = RowKernel(accel.robust.kernel, accel.robust.k)
-        tests.append((_interval_variance_factor(residuals, row_sigma, group, params, kernel), len(intervals) - params))
+        tests.append((interval_variance_factor(residuals, row_sigma, group, params, kernel), len(intervals) - params))
     variance_factor = global_test(tests)
     cov_free = result.covariance(key) * variance_factor
     cov = np.zeros((MODEL.size, MODEL.size))

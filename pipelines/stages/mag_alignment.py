@@ -40,7 +40,7 @@ from calibgraph.factors import Binding
 from calibgraph.factors.robust import RowKernel
 from calibgraph.factors.triad_norm import TriadNormFactor
 from calibgraph.pipelines.stages.accel_calibration import extra_factors, free_mask, global_test, initial_guess
-from calibgraph.pipelines.stages.mag_calibration import VARIABLE, MagResult, compose, prescale_affine, robust_scale, split_general
+from calibgraph.pipelines.stages.mag_calibration import VARIABLE, MagResult, robust_scale, split_general
 from calibgraph.pipelines.stages.static_detection import StaticDetector, StaticIntervals
 from calibgraph.rotation import exp_so3
 from calibgraph.solver import levenberg_marquardt
@@ -196,22 +196,33 @@ def load_accel_calibration(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _poses(intervals: StaticIntervals, accel_t: np.ndarray, accel: np.ndarray, mag_t: np.ndarray,
-           mag_rows: np.ndarray, mag_sigma: float, min_mag: int = 3) -> Poses:
+           mag_rows: np.ndarray, mag: MagResult, min_mag: int = 3) -> Poses:
+    """Mean magnetometer row and unit specific force of each static interval, and their noise.
+
+    Within a still pose the calibrated field is one vector: samples more than 5 sigma from the
+    pose's median (spikes that the norm cannot see, being across the field) are left out.
+    """
+    noise = mag.noise_sigma * np.sqrt(mag.variance_factor)
+    theta = mag.theta_prescaled
     means, a, sigma, t = [], [], [], []
     dropped = 0
     for s, e in zip(intervals.starts, intervals.ends):
         lo = np.searchsorted(mag_t, accel_t[s], "left")
         hi = np.searchsorted(mag_t, accel_t[e - 1], "right")
-        if hi - lo < min_mag:
+        rows = mag_rows[lo:hi]
+        if len(rows):
+            m = mag.model.apply(theta, rows)
+            rows = rows[np.linalg.norm(m - np.median(m, axis=0), axis=1) <= 5.0 * noise]
+        if len(rows) < min_mag:
             dropped += 1
             continue
         f = accel[s:e]
         fm = f.mean(axis=0)
         g = np.linalg.norm(fm)
         sa = np.sqrt(np.mean(f.var(axis=0))) / g / np.sqrt(e - s)
-        means.append(mag_rows[lo:hi].mean(axis=0))
+        means.append(rows.mean(axis=0))
         a.append(fm / g)
-        sigma.append(np.hypot(sa, mag_sigma / np.sqrt(hi - lo)))
+        sigma.append(np.hypot(sa, noise / mag.field_norm / np.sqrt(len(rows))))
         t.append(0.5 * (accel_t[s] + accel_t[e - 1]))
     return Poses(intervals, np.array(means).reshape(-1, 3), np.array(a).reshape(-1, 3), np.array(sigma),
                  np.array(t), dropped)
@@ -249,12 +260,7 @@ def _select(mag: MagResult, mag_stream: Stream, accel: Stream, cfg: Any):
     """The detector multiplier whose poses agree best (closed-form fit), and those poses."""
     static = cfg.static
     detector = StaticDetector.from_stream(accel, static.init_duration, static.window)
-    vf = mag.variance_factor
-    resid = mag.field_norm - np.linalg.norm(mag.model.apply(mag.theta_prescaled, mag.rows), axis=1)
-    inlier = np.abs(resid) <= 5.0 * mag.noise_sigma * np.sqrt(vf)
-    mag_t = np.asarray(mag_stream.t, float)[mag.index[inlier]]
-    rows = mag.rows[inlier]
-    mag_sigma = mag.noise_sigma * np.sqrt(vf) / mag.field_norm
+    mag_t = np.asarray(mag_stream.t, float)[mag.index]
     best = None
     most = 0
     for m in static.multipliers:
@@ -263,7 +269,7 @@ def _select(mag: MagResult, mag_stream: Stream, accel: Stream, cfg: Any):
             most = max(most, len(iv))
             continue
         values, source = _accel_values(accel, cfg, iv)
-        poses = _poses(iv, np.asarray(accel.t, float), values, mag_t, rows, mag_sigma)
+        poses = _poses(iv, np.asarray(accel.t, float), values, mag_t, mag.rows, mag)
         most = max(most, len(poses.a))
         if len(poses.a) < static.min_intervals:
             continue
@@ -304,7 +310,7 @@ def align(mag: MagResult, mag_stream: Stream, accel: Stream, *, cfg: Any, mag_cf
         dip = DipFactor(mk, rk if R is not None else None, dk, poses.means, poses.a, dip_sigma, model=model,
                         free=mask, fixed=fixed, kernel=kernel)
         graph.add(dip.gtsam_factor())
-        scale, offset = prescale_affine(mag.prescale, model)
+        scale, offset = mag.prescale.affine(model.m)
         binding = Binding(mk, tuple(np.array(model.names)[mask]), fixed[mask], scale[mask], offset[mask])
         for extra in extra_factors(mag_cfg.factors, {VARIABLE: binding}, "magnetometer"):
             graph.add(extra)
@@ -313,8 +319,15 @@ def align(mag: MagResult, mag_stream: Stream, accel: Stream, *, cfg: Any, mag_cf
         if R is not None:
             values.insert(rk, gtsam.Rot3(R))
         values.insert(dk, np.array([psi]))
-        result = levenberg_marquardt(graph, values, max_iterations=solver.max_iterations,
-                                     relative_tolerance=solver.relative_tolerance)
+        try:
+            result = levenberg_marquardt(graph, values, max_iterations=solver.max_iterations,
+                                         relative_tolerance=solver.relative_tolerance)
+        except RuntimeError:  # GTSAM: an indeterminant system even with the damping
+            raise ObservabilityError(
+                f"{accel.path}: the rotation R_body_mag and the dip are not determined by the {len(poses.a)} static "
+                "poses (the solver's system is singular): poses that differ only in heading leave the rotation about "
+                "the vertical unseen; hold the vehicle in attitudes tilted about all axes"
+            ) from None
         return result, dip, (mk, rk, dk)
 
     def run(model, mask, state0, R, psi):
@@ -358,6 +371,17 @@ def align(mag: MagResult, mag_stream: Stream, accel: Stream, *, cfg: Any, mag_cf
         result, dip, (mk, rk, dk), factor = run(model, mask, mag.state, R0, psi0)
         R = result.values.atRot3(rk).matrix()
         cov_R = covariance(result, rk, "the rotation R_body_mag")
+        w, v = np.linalg.eigh(cov_R)
+        worst = float(np.degrees(np.sqrt(max(w[-1], 0.0))))
+        if worst > cfg.max_sigma_deg:
+            axis = R @ v[:, -1]
+            axis *= np.sign(axis[np.argmax(np.abs(axis))])
+            raise ObservabilityError(
+                f"{accel.path}: the rotation R_body_mag about body axis [{axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}] "
+                f"is not determined by the {len(poses.a)} static poses (1-sigma {worst:.3g} deg, "
+                f"alignment.max_sigma_deg = {cfg.max_sigma_deg:g}): poses that differ only in heading leave the "
+                "rotation about the vertical unseen; hold the vehicle in attitudes tilted about all axes"
+            )
     theta = model.identity()
     theta[mask] = result.values.atVector(mk)
     psi = float(result.values.atVector(dk)[0])
@@ -365,7 +389,7 @@ def align(mag: MagResult, mag_stream: Stream, accel: Stream, *, cfg: Any, mag_cf
     cov_free = covariance(result, mk, "the magnetometer calibration")
     cov = np.zeros((model.size, model.size))
     cov[np.ix_(mask, mask)] = cov_free
-    phys, phys_cov = compose(mag.prescale, model, theta, cov)
+    phys, phys_cov = mag.prescale.compose(theta, cov, model.m)
     after = np.degrees(dip.angles(theta, R))
     rpy_cov = rpy_covariance(R, cov_R)
     out = AlignResult(

@@ -43,7 +43,7 @@ from calibgraph.factors import Binding
 from calibgraph.factors.robust import RowKernel
 from calibgraph.factors.triad_norm import TriadNormFactor
 from calibgraph.pipelines.stages.accel_calibration import (
-    Prescale, _interval_variance_factor, extra_factors, free_mask, global_test,
+    Prescale, interval_variance_factor, extra_factors, free_mask, global_test,
 )
 from calibgraph.solver import levenberg_marquardt
 from calibgraph.sphere import Coverage, coverage, missing_text
@@ -106,7 +106,7 @@ def _quadric(x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     z = (x - mu) / s
     D = np.column_stack([z * z, 2 * z[:, 0] * z[:, 1], 2 * z[:, 0] * z[:, 2], 2 * z[:, 1] * z[:, 2],
                          2 * z, np.ones(len(z))])
-    v = np.linalg.svd(D, full_matrices=False)[2][-1]
+    v = np.linalg.eigh(D.T @ D)[1][:, 0]  # the smallest right singular vector of D (data centred and scaled)
     A = np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
     g, d = v[6:9], v[9]
     try:
@@ -182,22 +182,6 @@ def theta_from_matrix(model: TriadModel, A: np.ndarray, b: np.ndarray) -> np.nda
     else:
         T, k = split_general(A)
     return model.pack(model.misalignment_from_T(T), k, b)
-
-
-def prescale_affine(prescale: Prescale, model: TriadModel) -> tuple[np.ndarray, np.ndarray]:
-    """physical theta = offset + scale * theta over the prescaled reading, for any structure.
-
-    (``Prescale.affine`` of the accelerometer stage, generalised from m = 3 misalignment terms.)
-    """
-    m = model.m
-    scale = np.concatenate([np.ones(m), prescale.K0, 1.0 / prescale.K0])
-    offset = np.concatenate([np.zeros(m + 3), prescale.b0])
-    return scale, offset
-
-
-def compose(prescale: Prescale, model: TriadModel, theta: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    scale, offset = prescale_affine(prescale, model)
-    return offset + scale * theta, cov * np.outer(scale, scale)
 
 
 @dataclass
@@ -294,8 +278,17 @@ def _units(stream: Stream, declared: str, radius: float) -> tuple[str, str]:
 
 
 def check_planar(x: np.ndarray, path: Any) -> None:
-    """Refuse samples that lie in one plane: the vehicle was turned about one axis only."""
-    w, v = np.linalg.eigh(np.cov((x - x.mean(axis=0)).T))
+    """Refuse samples that lie in one plane: the vehicle was turned about one axis only.
+
+    The spread is measured again without the samples far off the first plane found, so that a
+    few spikes do not pass for a second axis of rotation.
+    """
+    c = np.median(x, axis=0)
+    w, v = np.linalg.eigh(np.cov((x - c).T))
+    d = (x - c) @ v[:, 0]
+    near = np.abs(d - np.median(d)) <= 5.0 * max(robust_scale(d), 1e-300)
+    if 10 <= near.sum() < len(x):
+        w, v = np.linalg.eigh(np.cov((x[near] - x[near].mean(axis=0)).T))
     if w[0] < MIN_SPREAD**2 * w[-1]:
         n = v[:, 0] * np.sign(v[np.argmax(np.abs(v[:, 0])), 0])
         axis = "xyz"[int(np.argmax(np.abs(n)))]
@@ -335,20 +328,26 @@ def _check_samples(stream: Stream, min_samples: int) -> tuple[np.ndarray, np.nda
     return x, index, notes
 
 
-def _solve(rows, sigma, norm, model, mask, theta0, kernel, cfg, solver, prescale):
+def _solve(rows, sigma, norm, model, mask, theta0, kernel, cfg, solver, prescale, path):
     key = gtsam.symbol("m", 0)
     fixed = model.identity()
     factor = TriadNormFactor(key, rows, norm, sigma, model=model, free=mask, fixed=fixed, kernel=kernel)
     graph = gtsam.NonlinearFactorGraph()
     graph.add(factor.gtsam_factor())
-    scale, offset = prescale_affine(prescale, model)
+    scale, offset = prescale.affine(model.m)
     binding = Binding(key, tuple(np.array(model.names)[mask]), fixed[mask], scale[mask], offset[mask])
     for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "magnetometer"):
         graph.add(extra)
     values = gtsam.Values()
     values.insert(key, theta0[mask])
-    result = levenberg_marquardt(graph, values, max_iterations=solver.max_iterations,
-                                 relative_tolerance=solver.relative_tolerance)
+    try:
+        result = levenberg_marquardt(graph, values, max_iterations=solver.max_iterations,
+                                     relative_tolerance=solver.relative_tolerance)
+    except RuntimeError:  # GTSAM: an indeterminant system even with the damping
+        raise ObservabilityError(
+            f"{path}: the magnetometer calibration is not determined by the samples (the solver's system is singular): "
+            "turn the vehicle through every attitude, or fix parameters with magnetometer.free"
+        ) from None
     return result, key
 
 
@@ -363,11 +362,19 @@ def blocks(n: int, size: int) -> np.ndarray:
 
 
 def calibrate(stream: Stream, *, field_norm: Any, cfg: Any, coverage_cfg: Any, solver: Any) -> MagResult:
-    """Calibrate the magnetometer ``stream`` (raw readings in any units)."""
+    """Calibrate the magnetometer ``stream`` (raw readings in any units), with the symmetric ``T``.
+
+    The general structure needs the dip factor: :func:`.mag_alignment.align` turns this result
+    into it.
+    """
     norm, norm_units = field_strength(field_norm)
     x, index, notes = _check_samples(stream, cfg.min_samples)
     check_planar(x, stream.path)
     fit = ellipsoid_fit(x)
+    if fit is None and cfg.fallback == "hard_iron":  # a patch of the sphere may fit no ellipsoid, but a sphere
+        sphere = sphere_fit(x)
+        if sphere is not None:
+            fit = EllipsoidFit(sphere[0], np.eye(3) / sphere[1] ** 2, np.ones(len(x), bool))
     if fit is None:
         raise ObservabilityError(
             f"{stream.path}: the magnetometer samples fit no ellipsoid (the quadric through them is not closed): "
@@ -417,22 +424,28 @@ def calibrate(stream: Stream, *, field_norm: Any, cfg: Any, coverage_cfg: Any, s
         A = fit.matrix(norm) / prescale.K0[0]
         theta0 = theta_from_matrix(model, A, np.zeros(3))
     rows = np.ascontiguousarray(prescale.apply(x))
-    initial_theta, _ = compose(prescale, model, theta0, np.zeros((model.size, model.size)))
+    initial_theta, _ = prescale.compose(theta0, np.zeros((model.size, model.size)), model.m)
     init_err = norm - np.linalg.norm(model.apply(theta0, rows), axis=1)
     kernel = RowKernel(cfg.robust.kernel, cfg.robust.k)
     auto = cfg.noise_sigma == "auto"
     sigma = robust_scale(init_err) if auto else float(cfg.noise_sigma)
     sigma = max(sigma, 1e-12 * norm)
 
-    result, key = _solve(rows, sigma, norm, model, mask, theta0, kernel, cfg, solver, prescale)
+    result, key = _solve(rows, sigma, norm, model, mask, theta0, kernel, cfg, solver, prescale, stream.path)
     theta = model.identity()
     theta[mask] = result.values.atVector(key)
-    if auto:  # the start's residuals hold its model error: take the noise from the solution's, solve again
-        resid = norm - np.linalg.norm(model.apply(theta, rows), axis=1)
-        sigma = max(robust_scale(resid), 1e-12 * norm)
-        result, key = _solve(rows, sigma, norm, model, mask, theta, kernel, cfg, solver, prescale)
-        theta[mask] = result.values.atVector(key)
     resid = norm - np.linalg.norm(model.apply(theta, rows), axis=1)
+    rescale = 1.0  # of the covariance, for a noise estimate that changed too little to solve again
+    if auto:  # the start's residuals hold its model error: take the noise from the solution's
+        new_sigma = max(robust_scale(resid), 1e-12 * norm)
+        if abs(new_sigma / sigma - 1.0) > 0.02:
+            result, key = _solve(rows, new_sigma, norm, model, mask, theta, kernel, cfg, solver, prescale,
+                                 stream.path)
+            theta[mask] = result.values.atVector(key)
+            resid = norm - np.linalg.norm(model.apply(theta, rows), axis=1)
+        else:
+            rescale = (new_sigma / sigma) ** 2
+        sigma = new_sigma
     row_sigma = np.full(len(rows), sigma)
 
     params = int(mask.sum())
@@ -443,12 +456,12 @@ def calibrate(stream: Stream, *, field_norm: Any, cfg: Any, coverage_cfg: Any, s
     # of consecutive blocks, which catches noise that is not white (filtered sensors, slow drifts).
     group = blocks(len(rows), cfg.block_samples)
     tests = [(robust_scale(resid / sigma) ** 2, dof),
-             (_interval_variance_factor(resid, row_sigma, group, params, kernel), int(group[-1]) + 1 - params)]
+             (interval_variance_factor(resid, row_sigma, group, params, kernel), int(group[-1]) + 1 - params)]
     variance_factor = global_test(tests)
-    cov_free = result.covariance(key) * variance_factor
+    cov_free = result.covariance(key) * (variance_factor * rescale)
     cov = np.zeros((model.size, model.size))
     cov[np.ix_(mask, mask)] = cov_free
-    phys, phys_cov = compose(prescale, model, theta, cov)
+    phys, phys_cov = prescale.compose(theta, cov, model.m)
     inliers = np.abs(resid) <= 3.0 * sigma * np.sqrt(variance_factor)
     raw_norm = np.linalg.norm(x, axis=1)
     before_raw = norm - raw_norm * (norm / np.median(raw_norm))

@@ -10,7 +10,7 @@ import numpy as np
 
 from calibgraph.dataset import Stream
 from calibgraph.pipelines.base import ReportSection
-from calibgraph.pipelines.stages.report import _table, plt  # plt: pyplot, imported on first use
+from calibgraph.pipelines.stages.report import html_table as _table, plt  # plt: pyplot, imported on first use
 
 MAX_POINTS = 4000  # plotted samples (a random subset beyond that)
 

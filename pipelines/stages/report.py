@@ -109,7 +109,7 @@ def accel_report(out: Path, stream: Stream, result, reference: dict | None) -> R
         f"(before: {result.residual_rms_before:.4g}); noise σ {result.noise_sigma:.3g} m/s² per sample; "
         f"a-posteriori variance factor {result.variance_factor:.3g}"
         f"{' (the covariance is scaled by it)' if result.variance_factor > 1 else ''}.</p>"
-        + _table(parameter_rows(result, reference), reference)
+        + html_table(parameter_rows(result, reference), reference)
     )
     return ReportSection(
         "Accelerometer",
@@ -235,7 +235,7 @@ def gyro_parameter_rows(result, reference: dict | None, units: str) -> list[tupl
     return triad_rows(result, "gyroscope", reference, units, "rad/s")
 
 
-def _table(rows, reference) -> str:
+def html_table(rows, reference) -> str:
     head = "<tr><th>parameter</th><th>value</th><th>1σ</th>" + ("<th>reference</th>" if reference else "") + "</tr>"
     body = "".join(
         "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row[: 4 if reference else 3]) + "</tr>" for row in rows
@@ -258,7 +258,7 @@ def gyro_report(out: Path, gyro: Stream, accel: Stream, accel_result, result, re
         if joint.differs:
             text += "<p>Where joint and sequential estimates differ by more than their sigmas:</p><ul>" + "".join(
                 f"<li>{html.escape(d)}</li>" for d in joint.differs) + "</ul>"
-    text += _table(gyro_parameter_rows(result, reference, units), reference)
+    text += html_table(gyro_parameter_rows(result, reference, units), reference)
     return ReportSection(
         "Gyroscope",
         text,

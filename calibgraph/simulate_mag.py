@@ -1,0 +1,254 @@
+"""Simulated magnetometer sessions with known hard and soft iron (and IMU alignment): the truth
+for the magnetometer's accuracy tests.
+
+Two kinds of motion:
+
+- ``hand``: the vehicle is turned continuously by hand, along geodesics between orientations
+  drawn uniformly from SO(3), one every ``turn_seconds`` (or about one body axis only, with
+  ``planar_axis``, the case the calibration must refuse);
+- ``poses``: still for ``init_duration``, then held still in ``poses`` orientations with turns
+  between them (the accelerometer's static poses give gravity's direction for the alignment);
+- ``heading_poses``: as ``poses`` but level, in headings only (the case the alignment must
+  refuse), followed by ``samples`` hand-turned samples for the magnetometer.
+
+The world field (NED) has strength ``field_gauss`` and inclination ``dip_deg`` (down positive).
+In the body frame (FRD) the accelerometer reads ``f = -R^T g`` and the field is ``h = R^T h_w``;
+the magnetometer's frame is ``R_body_mag`` from the body: ``h_mag = R_body_mag^T h``. Raw readings
+invert the model ``m = T K (raw - b)`` with ``||m|| = 1``: ``raw = b + (T K)^-1 (h_mag / |h| +
+noise)``, with white noise of ``noise_sigma`` per axis (in field units); a share ``outliers`` of
+the samples gets a spike of 0.2-1 field added. With ``structure: general`` T also holds the
+rotation into the body frame, so ``R_body_mag`` must then be the identity. The truth's K and b are
+in the raw units: ``K = scale / |h|_raw``, ``b = hard_iron x |h|_raw`` (hard iron in field units).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from calibgraph.config import Strict, load_raw, validate
+from calibgraph.exports import GAUSS_PER
+from calibgraph.output import atomic_directory, dump_yaml
+from calibgraph.rotation import exp_so3, log_so3, random_rotation
+from calibgraph.triad import TriadModel
+
+
+
+class MagTruth(Strict):
+    structure: Literal["symmetric", "general"] = "symmetric"
+    misalignment: list[float] = Field(default_factory=lambda: [0.045, -0.06, 0.035])
+    scale: list[float] = Field(default_factory=lambda: [1.08, 0.92, 1.03], min_length=3, max_length=3)
+    hard_iron: list[float] = Field(default_factory=lambda: [2.1, -1.7, 1.2], min_length=3, max_length=3)
+    noise_sigma: float = Field(0.004, ge=0)
+    outliers: float = Field(0.02, ge=0, le=0.5)
+
+
+class MagSimulateConfig(Strict):
+    simulate: Literal["magnetometer_session"] = "magnetometer_session"
+    seed: int = 0
+    motion: Literal["hand", "poses", "heading_poses"] = "hand"
+    rate_hz: float = Field(50.0, gt=0)
+    samples: int = Field(2000, ge=10)  # hand: how many
+    turn_seconds: float = Field(1.0, gt=0)  # hand: time between the random orientations
+    planar_axis: Literal["x", "y", "z"] | None = None  # hand: turn about this body axis only
+    init_duration: float = Field(10.0, gt=0)  # poses
+    poses: int = Field(30, ge=1)
+    static_duration: tuple[float, float] = (2.0, 3.0)
+    motion_duration: tuple[float, float] = (1.0, 1.5)
+    field_gauss: float = Field(0.5, gt=0)
+    dip_deg: float = Field(60.0, ge=-90, le=90)
+    units: Literal["gauss", "mgauss", "uT", "nT", "tesla", "counts"] = "gauss"
+    counts_per_gauss: float = Field(1090.0, gt=0)
+    magnetometer: MagTruth = Field(default_factory=MagTruth)
+    R_body_mag_rpy_deg: tuple[float, float, float] = (2.0, -1.5, 4.0)
+    accel_noise: float = Field(0.01, ge=0)  # m/s^2 per axis; the accelerometer is ideal otherwise
+    gravity: float = 9.80665
+    outputs: list[Literal["table", "tlog"]] = Field(default_factory=lambda: ["table"])
+
+    @model_validator(mode="after")
+    def _general_has_no_rotation(self):
+        if self.magnetometer.structure == "general" and any(self.R_body_mag_rpy_deg):
+            raise ValueError("with magnetometer.structure: general, T holds the rotation: set R_body_mag_rpy_deg: [0, 0, 0]")
+        return self
+
+
+@dataclass
+class MagSession:
+    t: np.ndarray
+    mag: np.ndarray  # raw (N, 3) in the configured units
+    accel: np.ndarray  # m/s^2 (N, 3)
+    rotations: np.ndarray  # body -> world (N, 3, 3)
+    outlier: np.ndarray  # (N,) bool
+    static: list[tuple[float, float]]
+    truth: dict
+
+
+def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` (aerospace ZYX), angles in radians."""
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def _axis_rotation(axis: str, angle: float) -> np.ndarray:
+    return exp_so3(angle * np.eye(3)["xyz".index(axis)])
+
+
+def _hand_path(cfg: MagSimulateConfig, rng) -> np.ndarray:
+    per_turn = max(2, int(round(cfg.turn_seconds * cfg.rate_hz)))
+    keys = cfg.samples // per_turn + 2
+    if cfg.planar_axis is not None:
+        base = random_rotation(rng)
+        angles = np.cumsum(rng.uniform(0.5, 2.5, keys))
+        targets = [base @ _axis_rotation(cfg.planar_axis, a) for a in angles]
+    else:
+        targets = [random_rotation(rng) for _ in range(keys)]
+    out = []
+    for R0, R1 in zip(targets[:-1], targets[1:]):
+        phi = log_so3(R0.T @ R1)
+        s = (1 - np.cos(np.pi * np.arange(per_turn) / per_turn)) / 2
+        out.extend(R0 @ exp_so3(si * phi) for si in s)
+    return np.array(out[: cfg.samples])
+
+
+def _pose_path(cfg: MagSimulateConfig, rng) -> tuple[np.ndarray, list[tuple[float, float]]]:
+    dt = 1.0 / cfg.rate_hz
+    rotations: list[np.ndarray] = []
+    static: list[tuple[float, float]] = []
+    R = random_rotation(rng)
+
+    def hold(seconds: float) -> None:
+        n = max(1, int(round(seconds / dt)))
+        start = len(rotations) * dt
+        rotations.extend([R] * n)
+        static.append((start, (len(rotations) - 1) * dt))
+
+    hold(cfg.init_duration)
+    for _ in range(cfg.poses - 1):
+        target = random_rotation(rng)
+        phi = log_so3(R.T @ target)
+        n = max(2, int(round(rng.uniform(*cfg.motion_duration) / dt)))
+        s = (1 - np.cos(np.pi * np.arange(1, n + 1) / n)) / 2
+        rotations.extend(R @ exp_so3(si * phi) for si in s)
+        R = target
+        hold(rng.uniform(*cfg.static_duration))
+    return np.array(rotations), static
+
+
+def _heading_path(cfg: MagSimulateConfig, rng) -> tuple[np.ndarray, list[tuple[float, float]]]:
+    """Level poses that differ in heading only (the nose pitched up 35° on each turn, so that the
+    accelerometer sees the turns), then ``samples`` hand-turned ones for the magnetometer."""
+    dt = 1.0 / cfg.rate_hz
+    rotations = [np.eye(3)] * int(round(cfg.init_duration / dt))
+    static = [(0.0, (len(rotations) - 1) * dt)]
+    yaw = 0.0
+    for _ in range(cfg.poses - 1):
+        target = rng.uniform(-np.pi, np.pi)
+        n = max(2, int(round(rng.uniform(*cfg.motion_duration) / dt)))
+        for s in (1 - np.cos(np.pi * np.arange(1, n + 1) / n)) / 2:
+            rotations.append(_axis_rotation("z", yaw + s * (target - yaw)) @ _axis_rotation("y", 0.6 * np.sin(np.pi * s)))
+        yaw = target
+        start = len(rotations) * dt
+        rotations.extend([_axis_rotation("z", yaw)] * int(round(rng.uniform(*cfg.static_duration) / dt)))
+        static.append((start, (len(rotations) - 1) * dt))
+    return np.concatenate([np.array(rotations), _hand_path(cfg, rng)]), static
+
+
+def truth_theta(cfg: MagSimulateConfig) -> tuple[TriadModel, np.ndarray]:
+    """The true calibration of the raw readings, for ``field_norm: 1``."""
+    truth = cfg.magnetometer
+    model = TriadModel(truth.structure)
+    if len(truth.misalignment) != model.m:
+        raise ValueError(f"magnetometer.misalignment: {model.m} values for a '{model.structure}' T")
+    field_raw = cfg.field_gauss * (cfg.counts_per_gauss if cfg.units == "counts" else 1.0 / GAUSS_PER[cfg.units])
+    K = np.asarray(truth.scale) / field_raw
+    b = np.asarray(truth.hard_iron) * field_raw
+    return model, model.pack(truth.misalignment, K, b)
+
+
+def simulate_mag_session(cfg: MagSimulateConfig) -> MagSession:
+    rng = np.random.default_rng(cfg.seed)
+    if cfg.motion == "hand":
+        Rs, static = _hand_path(cfg, rng), []
+    elif cfg.motion == "heading_poses":
+        Rs, static = _heading_path(cfg, rng)
+    else:
+        Rs, static = _pose_path(cfg, rng)
+    n = len(Rs)
+    t = np.arange(n) / cfg.rate_hz
+    dip = np.radians(cfg.dip_deg)
+    h_world = np.array([np.cos(dip), 0.0, np.sin(dip)])  # unit, NED
+    g_world = np.array([0.0, 0.0, cfg.gravity])
+    R_bm = rpy_matrix(*np.radians(cfg.R_body_mag_rpy_deg))
+    h_body = np.einsum("nji,j->ni", Rs, h_world)
+    h_mag = h_body @ R_bm  # R_bm^T h for each row
+    accel = -np.einsum("nji,j->ni", Rs, g_world) + rng.normal(scale=cfg.accel_noise, size=(n, 3))
+    model, theta = truth_theta(cfg)
+    TK = model.T(theta) * model.K(theta)[None, :]
+    noisy = h_mag + rng.normal(scale=cfg.magnetometer.noise_sigma, size=(n, 3))
+    outlier = rng.random(n) < cfg.magnetometer.outliers
+    spikes = rng.normal(size=(n, 3))
+    spikes *= (rng.uniform(0.2, 1.0, n) / np.linalg.norm(spikes, axis=1))[:, None]
+    noisy[outlier] += spikes[outlier]
+    raw = noisy @ np.linalg.inv(TK).T + model.b(theta)
+    if cfg.units == "counts":
+        raw = np.round(raw)
+    truth = {
+        "model": "calibrated = T K (raw - b), norm 1; raw readings are b + (T K)^-1 (h_mag / |h| + noise)",
+        "seed": cfg.seed,
+        "units": cfg.units,
+        "field_gauss": cfg.field_gauss,
+        "dip_deg": cfg.dip_deg,
+        "magnetometer": {
+            "structure": model.structure,
+            "T": model.T(theta).tolist(), "K": model.K(theta).tolist(), "b": model.b(theta).tolist(),
+            "misalignment": dict(zip(model.misalignment_names, map(float, theta[: model.m]))),
+            "noise_sigma": cfg.magnetometer.noise_sigma, "outliers": int(outlier.sum()),
+        },
+        "R_body_mag": R_bm.tolist(),
+        "R_body_mag_rpy_deg": list(cfg.R_body_mag_rpy_deg),
+        "static_intervals": [[float(a), float(b)] for a, b in static],
+    }
+    return MagSession(t, raw, accel, Rs, outlier, static, truth)
+
+
+def write_outputs(out: Path, session: MagSession, cfg: MagSimulateConfig) -> list[Path]:
+    """``mag.txt`` (t x y z), ``accel.txt`` (poses only) and ``session.tlog`` (HIGHRES_IMU) in ``out``."""
+    written = []
+    if "table" in cfg.outputs:
+        np.savetxt(out / "mag.txt", np.column_stack([session.t, session.mag]), fmt="%.10g",
+                   header=f"t x y z  (calibgraph simulate_mag, {cfg.units})", comments="# ")
+        written.append(out / "mag.txt")
+        if cfg.motion != "hand":
+            np.savetxt(out / "accel.txt", np.column_stack([session.t, session.accel]), fmt="%.10g",
+                       header="t x y z  (calibgraph simulate_mag, m/s^2)", comments="# ")
+            written.append(out / "accel.txt")
+    if "tlog" in cfg.outputs:
+        from calibgraph.readers.mavlink_writer import imu_tlog
+
+        if cfg.units == "counts":
+            raise ValueError("simulate_mag: a tlog's HIGHRES_IMU holds gauss; use physical units for outputs: [tlog]")
+        imu_tlog(out / "session.tlog", session.t, session.accel, np.zeros_like(session.accel),
+                 message="HIGHRES_IMU", mag=session.mag * GAUSS_PER[cfg.units])
+        written.append(out / "session.tlog")
+    return written
+
+
+def simulate_from_config(spec: str | Path | dict, out: Path, overrides: Sequence[str] = ()) -> list[Path]:
+    """Write a simulated session (and ``truth.yaml``) into the folder ``out``, atomically."""
+    if isinstance(spec, dict):
+        cfg = MagSimulateConfig.model_validate(spec)
+    else:
+        raw, source = load_raw(spec, list(overrides))
+        cfg = validate(MagSimulateConfig, raw, str(source), overrides)  # type: ignore[assignment]
+    session = simulate_mag_session(cfg)
+    with atomic_directory(out, marker="truth.yaml") as tmp:
+        files = write_outputs(tmp, session, cfg)
+        (tmp / "truth.yaml").write_text(dump_yaml({**session.truth, "config": cfg.model_dump(mode="json")}),
+                                        encoding="utf-8")
+    return [Path(out) / f.name for f in files] + [Path(out) / "truth.yaml"]

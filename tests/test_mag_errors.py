@@ -1,0 +1,114 @@
+"""``calibgraph run magnetometer`` on bad input: one line ``calibgraph: error:`` naming the file,
+a non-zero exit (not 1), no traceback, nothing written (the contract of test_cli_errors)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from test_cli_errors import OUT, assert_clean_error, sha256
+
+REPO = Path(__file__).resolve().parents[1]
+MAG_CONFIG = REPO / "configs" / "magnetometer.yaml"
+
+
+def _table(path: Path, data: np.ndarray, nan_line: int | None = None) -> Path:
+    lines = ["# t x y z"] + [" ".join(f"{v:.9g}" for v in row) for row in data]
+    if nan_line is not None:  # 1-based line number; the 3rd token is y
+        tokens = lines[nan_line - 1].split()
+        tokens[2] = "nan"
+        lines[nan_line - 1] = " ".join(tokens)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def hand(tmp_path_factory) -> np.ndarray:
+    """A good hand-rotated session (t x y z, gauss), 1200 samples."""
+    from calibgraph.simulate_mag import MagSimulateConfig, simulate_mag_session
+
+    s = simulate_mag_session(MagSimulateConfig(seed=1, samples=1200))
+    return np.column_stack([s.t, s.mag])
+
+
+def case_no_magnetometer_stream(tmp: Path, hand):
+    path = _table(tmp / "acc.txt", hand)
+    return ["accel=acc.txt"], [path], "acc.txt", [r"no mag data", r"found: accel\[0\]", r"--input mag="], []
+
+
+def case_tlog_without_magnetometer(tmp: Path, hand):
+    from calibgraph.readers.mavlink_writer import imu_tlog
+
+    t = np.arange(600) / 50.0
+    path = tmp / "imu_only.tlog"
+    imu_tlog(path, t, np.tile([0.0, 0.0, -9.81], (600, 1)), np.zeros((600, 3)))  # HIGHRES_IMU, mag fields 0
+    return ["imu_only.tlog"], [path], "imu_only.tlog", [r"every magnetometer sample is 0", r"not logged"], []
+
+
+def case_all_zero_field(tmp: Path, hand):
+    data = hand.copy()
+    data[:, 1:] = 0.0
+    path = _table(tmp / "zeros.txt", data)
+    return ["mag=zeros.txt"], [path], "zeros.txt", [r"every magnetometer sample is 0"], []
+
+
+def case_nan_rows(tmp: Path, hand):
+    path = _table(tmp / "nan.txt", hand, nan_line=40)
+    return ["mag=nan.txt"], [path], "nan.txt", [r"\bline 40\b", r"(?i)nan", r"\by\b"], []
+
+
+def case_too_few_samples(tmp: Path, hand):
+    path = _table(tmp / "short.txt", hand[:60])
+    return ["mag=short.txt"], [path], "short.txt", [r"only 60 magnetometer samples", r"200"], []
+
+
+def case_planar_rotation(tmp: Path, hand):
+    from calibgraph.simulate_mag import MagSimulateConfig, simulate_mag_session
+
+    s = simulate_mag_session(MagSimulateConfig(seed=2, samples=1200, planar_axis="z", R_body_mag_rpy_deg=(0, 0, 0),
+                                               magnetometer={"misalignment": [0, 0, 0], "scale": [1, 1, 1]}))
+    path = _table(tmp / "planar.txt", np.column_stack([s.t, s.mag]))
+    return ["mag=planar.txt"], [path], "planar.txt", [r"lie in one plane", r"\[[+-]0\.00, [+-]0\.00, \+1\.00\]",
+                                                      r"observable", r"nose down"], []
+
+
+def case_hemisphere_only(tmp: Path, hand):
+    from calibgraph.simulate_mag import MagSimulateConfig, simulate_mag_session
+
+    s = simulate_mag_session(MagSimulateConfig(seed=8, samples=3000, R_body_mag_rpy_deg=(0, 0, 0)))
+    dip = np.radians(60.0)
+    keep = np.einsum("nji,j->ni", s.rotations, [np.cos(dip), 0.0, np.sin(dip)])[:, 2] > 0
+    path = _table(tmp / "half.txt", np.column_stack([s.t, s.mag])[keep])
+    return ["mag=half.txt"], [path], "half.txt", [r"-z \(upside down\)", r"fallback: hard_iron"], []
+
+
+def case_field_norm_in_wrong_units(tmp: Path, hand):
+    path = _table(tmp / "good.txt", hand)
+    return (["mag=good.txt"], [path, MAG_CONFIG], str(MAG_CONFIG), [r"field_norm", r"48\.5 gauss", r"uT"],
+            ["field_norm={value: 48.5, units: gauss}"])
+
+
+def case_general_without_accelerometer(tmp: Path, hand):
+    path = _table(tmp / "good.txt", hand)
+    return (["mag=good.txt"], [path], "good.txt", [r"structure: general", r"accelerometer", r"--input accel="],
+            ["magnetometer.structure=general"])
+
+
+CASES = [case_no_magnetometer_stream, case_tlog_without_magnetometer, case_all_zero_field, case_nan_rows,
+         case_too_few_samples, case_planar_rotation, case_hemisphere_only, case_field_norm_in_wrong_units,
+         case_general_without_accelerometer]
+
+
+@pytest.mark.parametrize("make", CASES, ids=lambda f: f.__name__.removeprefix("case_"))
+def test_bad_magnetometer_input_is_refused_cleanly(make, tmp_path, hand, run_calibgraph):
+    inputs, files, names, expect, overrides = make(tmp_path, hand)
+    digests = {f: sha256(f) for f in files}
+    args = ["run", MAG_CONFIG]
+    for spec in inputs:
+        args += ["--input", spec]
+    for text in overrides:
+        args += ["--set", text]
+    proc = run_calibgraph([*args, "--out", OUT, "-q"], cwd=tmp_path)
+    assert_clean_error(proc, tmp_path, digests, names, expect)
