@@ -23,7 +23,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from calibgraph import cli
 from calibgraph.readers import read_input
 from calibgraph.readers.mavlink_writer import new_mav
-from calibgraph.record import GuideSettings, PoseGuide, RecordSettings, record
+from calibgraph.pipelines.stages.live_guide import GuideSettings, PoseGuide
+from calibgraph.record import RecordSettings, record
 
 G = 9.81
 FACES = np.array([[0, 0, -1], [1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 0, 1], [-1, 0, 0]], dtype=float)
