@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.calibgraph-installed
 SOURCES := pyproject.toml $(shell find calibgraph factors pipelines readers configs cpp -type f -not -path '*/__pycache__/*')
 DEMO_OUT ?= demo-out
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench bench-ingest clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,9 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/imu_intrinsics.py
 	$(BIN)/python bench/magnetometer.py
+
+bench-ingest: $(STAMP)
+	$(BIN)/python bench/ingest.py
 
 clean:
 	rm -rf build $(DEMO_OUT) $(STAMP)

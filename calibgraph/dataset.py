@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -54,9 +55,9 @@ class Stream:
 
     @property
     def rate_hz(self) -> float:
-        if self.count < 2:
-            return 0.0
-        return float(1.0 / np.median(np.diff(self.t)))
+        steps = np.diff(self.t)
+        steps = steps[steps > 0]  # rows sharing a time (raw GNSS: one per satellite) count once
+        return float(1.0 / np.median(steps)) if len(steps) else 0.0
 
     def describe(self) -> dict:
         return {
@@ -80,11 +81,16 @@ class Dataset:
     streams: list[Stream] = field(default_factory=list)
     inputs: list[InputFile] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    # Facts about the input that are not streams, set by readers: "format", "dropped" (packets or
+    # records lost), "parameters" (the vehicle's own parameters, its calibration among them).
+    metadata: dict[str, Any] = field(default_factory=dict)
 
     def extend(self, other: "Dataset") -> None:
         self.streams.extend(other.streams)
         self.inputs.extend(other.inputs)
         self.notes.extend(other.notes)
+        for key, value in other.metadata.items():
+            self.metadata.setdefault(key, value)
 
     def sensors(self) -> list[str]:
         return sorted({s.sensor for s in self.streams})

@@ -21,6 +21,8 @@ READERS: tuple[str, ...] = (
     "calibgraph.readers.tlog",
     "calibgraph.readers.rosbag",
     "calibgraph.readers.euroc",
+    "calibgraph.readers.ulog",
+    "calibgraph.readers.dataflash",
 )
 
 

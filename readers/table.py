@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import gzip
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,7 +70,9 @@ def _fast_parse(path: Path) -> tuple[list[str] | None, np.ndarray] | None:
     sample = next((line for line in lines[skip:] if line.split("#", 1)[0].strip()), "")
     delimiter = "," if "," in sample else ";" if ";" in sample else None
     try:
-        data = np.loadtxt(lines[skip:], comments="#", delimiter=delimiter, ndmin=2, dtype=float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": the slow path says it better
+            data = np.loadtxt(lines[skip:], comments="#", delimiter=delimiter, ndmin=2, dtype=float)
     except ValueError:
         return None
     if data.size == 0:
@@ -207,7 +210,7 @@ def _to_dataset(path: Path, options: TableOptions, header: list[str] | None, dat
         if options.sensor is None:
             raise InputError(
                 path, f"has one sensor's columns ({' '.join(names)}) but no sensor was named",
-                hint=f"name it: --input accel={path}",
+                hint=f"name the sensor before the path: accel={path} (as in --input accel={path})",
             )
         streams.append(Stream(options.sensor, 0, t, np.ascontiguousarray(values), "as recorded", source, path))
     return Dataset(streams=streams, inputs=[InputFile.of(path, "table")])

@@ -1,4 +1,4 @@
-"""Ground-station MAVLink telemetry logs (``.tlog``): IMU streams from HIGHRES_IMU, RAW_IMU, SCALED_IMU*.
+"""Ground-station MAVLink telemetry logs (``.tlog``): IMU, barometer, range finder, GPS and attitude.
 
 A tlog is a sequence of records, each an 8-byte big-endian UNIX timestamp in microseconds followed
 by one MAVLink v1 (0xFE) or v2 (0xFD) packet. The records are framed here and each packet is checked
@@ -8,19 +8,50 @@ many good records), picks the dialect from process-wide state, and treats some p
 UDP addresses or programs to run. Junk and corrupt packets are skipped, counted and noted.
 
 Stream times come from the message (``time_usec`` or ``time_boot_ms``), not from the log timestamp.
+Messages (MAVLink common.xml) and what they become, one stream per message type, instance and
+sending system/component:
+
+- HIGHRES_IMU, RAW_IMU (instance: ``id``), SCALED_IMU/2/3 (instances 0/1/2): accel, gyro, mag;
+- SCALED_PRESSURE/2/3 (instances 0/1/2): baro (pressure Pa, temperature degC) from ``press_abs``
+  (hPa × 100) and ``temperature`` (cdegC × 0.01);
+- DISTANCE_SENSOR (instance: ``id``): range (m) from ``current_distance`` (cm × 0.01); readings of
+  UINT16_MAX (unknown) are dropped;
+- GPS_RAW_INT, GPS2_RAW (instances 0/1): gps (lat deg, lon deg, alt m above MSL) from ``lat``,
+  ``lon`` (1e-7 deg) and ``alt`` (mm); samples without a fix (``fix_type`` < 2) are dropped;
+- GLOBAL_POSITION_INT: position (lat deg, lon deg, alt m above MSL), the autopilot's fused estimate
+  (not a receiver fix, hence not "gps");
+- ATTITUDE: attitude (roll, pitch, yaw rad).
+
+Packets lost on the link show as gaps in each sender's MAVLink sequence number; they are counted
+(``dataset.metadata["dropped"]``) and noted.
 """
 
 from __future__ import annotations
 
 import re
 import struct
+from array import array
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pymavlink.dialects.v20 import all as mavlink
+
+
+class _LazyDialect:
+    """pymavlink's dialect (a large module), imported when a tlog is first read rather than when
+    calibgraph.readers sniffs a file; the first use rebinds ``mavlink`` to the module itself."""
+
+    def __getattr__(self, name: str) -> Any:
+        global mavlink
+        from pymavlink.dialects.v20 import all as dialect
+
+        mavlink = dialect
+        return getattr(dialect, name)
+
+
+mavlink: Any = _LazyDialect()
 
 from calibgraph.dataset import Dataset, InputFile, Stream
 from calibgraph.errors import InputError
@@ -58,16 +89,45 @@ _KINDS: dict[str, _Kind] = {
     "SCALED_IMU2": replace(_SCALED, instance=1),
     "SCALED_IMU3": replace(_SCALED, instance=2),
 }
-_IMU_IDS = frozenset(
-    (
-        mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
-        mavlink.MAVLINK_MSG_ID_RAW_IMU,
-        mavlink.MAVLINK_MSG_ID_SCALED_IMU,
-        mavlink.MAVLINK_MSG_ID_SCALED_IMU2,
-        mavlink.MAVLINK_MSG_ID_SCALED_IMU3,
-    )
-)
+# MAVLink common.xml ids of HIGHRES_IMU, RAW_IMU, SCALED_IMU, SCALED_IMU2, SCALED_IMU3
+_IMU_IDS = frozenset((105, 27, 26, 116, 129))
 _SENSORS = ("accel", "gyro", "mag")
+
+
+@dataclass(frozen=True)
+class _Other:
+    """How one non-IMU message type becomes a stream."""
+
+    sensor: str
+    instance: int | None  # fixed instance, or None to take the ``id`` field
+    time_field: str
+    time_scale: float
+    fields: tuple[str, ...]
+    scales: tuple[float, ...]
+    units: str
+    conversion: str
+    valid_field: str | None = None  # a sample counts only when this field passes ``valid``
+    valid_min: int = 0
+    invalid_value: int | None = None
+
+
+_PRESSURE = _Other("baro", 0, "time_boot_ms", 1e-3, ("press_abs", "temperature"), (100.0, 0.01), "Pa, degC",
+                   "press_abs hPa × 100 -> Pa; temperature cdegC × 0.01 -> degC")
+_GPS = _Other("gps", 0, "time_usec", 1e-6, ("lat", "lon", "alt"), (1e-7, 1e-7, 1e-3), "deg, deg, m",
+              "lat, lon 1e-7 deg × 1e-7 -> deg; alt mm × 1e-3 -> m", valid_field="fix_type", valid_min=2)
+_OTHERS: dict[str, _Other] = {
+    "SCALED_PRESSURE": _PRESSURE,
+    "SCALED_PRESSURE2": replace(_PRESSURE, instance=1),
+    "SCALED_PRESSURE3": replace(_PRESSURE, instance=2),
+    "DISTANCE_SENSOR": _Other("range", None, "time_boot_ms", 1e-3, ("current_distance",), (0.01,), "m",
+                              "cm × 0.01 -> m", valid_field="current_distance", invalid_value=0xFFFF),
+    "GPS_RAW_INT": _GPS,
+    "GPS2_RAW": replace(_GPS, instance=1),
+    "GLOBAL_POSITION_INT": _Other("position", 0, "time_boot_ms", 1e-3, ("lat", "lon", "alt"), (1e-7, 1e-7, 1e-3),
+                                  "deg, deg, m", "lat, lon 1e-7 deg × 1e-7 -> deg; alt mm × 1e-3 -> m (fused estimate)"),
+    "ATTITUDE": _Other("attitude", 0, "time_boot_ms", 1e-3, ("roll", "pitch", "yaw"), (1.0, 1.0, 1.0), "rad", "none"),
+}
+_DECODE_IDS = _IMU_IDS | frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in _OTHERS)
 _FIELDS = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag")
 
 # Key of one message stream: (message type, instance, system id, component id).
@@ -95,8 +155,14 @@ def looks_like_tlog(path: Path) -> bool:
 class _Scan:
     """What a pass over the file found."""
 
-    times: dict[_Key, list[float]] = field(default_factory=dict)
-    rows: dict[_Key, list[tuple[float, ...]]] = field(default_factory=dict)
+    # Per stream key: times, and the rows' values one after the other (float64 arrays: 8 bytes a value).
+    times: dict[_Key, array] = field(default_factory=dict)
+    rows: dict[_Key, array] = field(default_factory=dict)
+    other_times: dict[_Key, array] = field(default_factory=dict)  # the _OTHERS messages
+    other_rows: dict[_Key, array] = field(default_factory=dict)
+    invalid: Counter[_Key] = field(default_factory=Counter)  # samples without a fix, unknown distance
+    last_seq: dict[tuple[int, int], int] = field(default_factory=dict)  # (sysid, compid) -> sequence
+    lost: Counter[tuple[int, int]] = field(default_factory=Counter)  # packets missing from each sender
     found: Counter[str] = field(default_factory=Counter)  # message name -> valid records
     bad_stretches: int = 0  # places where bytes were not a valid record (junk or corrupt packet)
     bad_bytes: int = 0
@@ -178,7 +244,7 @@ def _scan(data: bytes) -> _Scan:
         msg: Any = None
         if found is not None:
             end, msgid = found
-            if msgid in _IMU_IDS:
+            if msgid in _DECODE_IDS:
                 msg = framer.decode(pos, end)
             elif framer.crc_ok(pos, end, msgid):
                 msg = True
@@ -193,18 +259,50 @@ def _scan(data: bytes) -> _Scan:
                 return scan
             pos = nxt
             continue
+        _count_sequence(scan, data, pos + 8)
         if msg is True:
             name = names.get(msgid)
             if name is None:
                 kind = mavlink.mavlink_map.get(msgid)
                 name = names[msgid] = kind.msgname if kind is not None else f"UNKNOWN_{msgid}"
             scan.found[name] += 1
-        else:
+        elif msg.get_type() in _KINDS:
             _add_imu(scan, msg)
+        else:
+            _add_other(scan, msg)
         pos = end
     if pos < len(data):
         scan.truncated_bytes = len(data) - pos
     return scan
+
+
+def _count_sequence(scan: _Scan, data: bytes, at: int) -> None:
+    """Count the packets missing before this one in its sender's sequence (v1: bytes 2-4, v2: 4-6)."""
+    if data[at] == _MAGIC_V1:
+        seq, sender = data[at + 2], (data[at + 3], data[at + 4])
+    else:
+        seq, sender = data[at + 4], (data[at + 5], data[at + 6])
+    last = scan.last_seq.get(sender)
+    if last is not None and seq != last:  # the same number twice is a repeat, not a loss
+        scan.lost[sender] += (seq - last - 1) % 256
+    scan.last_seq[sender] = seq
+
+
+def _add_other(scan: _Scan, msg: Any) -> None:
+    name = msg.get_type()
+    kind = _OTHERS[name]
+    scan.found[name] += 1
+    instance = kind.instance if kind.instance is not None else int(msg.id)
+    key = (name, instance, msg.get_srcSystem(), msg.get_srcComponent())
+    if key not in scan.other_times:
+        scan.other_times[key], scan.other_rows[key] = array("d"), array("d")
+    if kind.valid_field is not None:
+        value = getattr(msg, kind.valid_field)
+        if value < kind.valid_min or value == kind.invalid_value:
+            scan.invalid[key] += 1
+            return
+    scan.other_times[key].append(getattr(msg, kind.time_field) * kind.time_scale)
+    scan.other_rows[key].extend([getattr(msg, f) for f in kind.fields])
 
 
 def _add_imu(scan: _Scan, msg: Any) -> None:
@@ -217,9 +315,9 @@ def _add_imu(scan: _Scan, msg: Any) -> None:
         instance = int(msg.id) if "id" in msg.get_fieldnames() else 0
     key = (name, instance, msg.get_srcSystem(), msg.get_srcComponent())
     if key not in scan.times:
-        scan.times[key], scan.rows[key] = [], []
+        scan.times[key], scan.rows[key] = array("d"), array("d")
     scan.times[key].append(getattr(msg, kind.time_field) * kind.time_scale)
-    scan.rows[key].append(tuple(getattr(msg, f) for f in _FIELDS))
+    scan.rows[key].extend([getattr(msg, f) for f in _FIELDS])
 
 
 def _increasing(t: np.ndarray) -> np.ndarray:
@@ -259,6 +357,36 @@ def _streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
     return streams
 
 
+def _other_streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
+    senders: dict[str, set[tuple[int, int]]] = {}
+    for name, _, sysid, compid in scan.other_times:
+        senders.setdefault(name, set()).add((sysid, compid))
+    order = list(_OTHERS)
+    streams: list[Stream] = []
+    for key in sorted(scan.other_times, key=lambda k: (order.index(k[0]), k[1], k[2], k[3])):
+        name, instance, sysid, compid = key
+        kind = _OTHERS[name]
+        source = name if len(senders[name]) == 1 else f"{name}[sys {sysid} comp {compid}]"
+        label = f"{kind.sensor}[{instance}] from {source}"
+        if scan.invalid[key]:
+            what = "without a fix" if kind.valid_field == "fix_type" else f"with {kind.valid_field} unknown"
+            notes.append(f"{path}: {label}: dropped {scan.invalid[key]} samples {what}")
+        t = np.asarray(scan.other_times[key], dtype=np.float64)
+        if not len(t):
+            continue
+        rows = np.asarray(scan.other_rows[key], dtype=np.float64).reshape(len(t), len(kind.fields))
+        keep = _increasing(t) & np.isfinite(rows).all(axis=1)
+        if not keep.any():
+            continue
+        dropped = int(len(t) - keep.sum())
+        if dropped:
+            notes.append(f"{path}: {label}: dropped {dropped} of {len(t)} samples whose {kind.time_field} did not "
+                         "increase or whose value was not finite")
+        values = rows[keep] * np.asarray(kind.scales)
+        streams.append(Stream(kind.sensor, instance, t[keep], values, kind.units, source, path, kind.conversion))
+    return streams
+
+
 def _found_text(found: Counter[str]) -> str:
     if not found:
         return "no valid MAVLink record"
@@ -266,11 +394,11 @@ def _found_text(found: Counter[str]) -> str:
 
 
 def read_tlog(path: Path) -> Dataset:
-    """Read the IMU streams (accel, gyro, mag) of a MAVLink telemetry log.
+    """Read the sensor streams of a MAVLink telemetry log (the messages of the module docstring).
 
     One stream per (message type, instance, sensor) and per sending system/component. Junk, corrupt
     packets, a cut-off last record and samples whose time does not increase are dropped and noted.
-    Raises InputError when the file is missing, empty, unreadable or holds no IMU message.
+    Raises InputError when the file is missing, empty, unreadable or holds no sensor message.
     """
     path = Path(path)
     if not path.exists():
@@ -288,8 +416,8 @@ def read_tlog(path: Path) -> Dataset:
     except Exception as exc:  # a corrupt file must end in an InputError, never a traceback
         raise InputError(path, f"cannot be parsed as a MAVLink telemetry log ({exc})", hint=_HINT) from exc
 
-    if not scan.times:
-        looked = ", ".join(_KINDS)
+    if not scan.times and not any(scan.other_times.values()):
+        looked = f"{', '.join(_KINDS)}) and no other sensor message ({', '.join(_OTHERS)}"
         if not scan.found:
             raise InputError(
                 path,
@@ -306,8 +434,16 @@ def read_tlog(path: Path) -> Dataset:
         )
     if scan.truncated_bytes:
         notes.append(f"{path}: the file ends inside a record; dropped its last {scan.truncated_bytes} bytes")
-    streams = _streams(path, scan, notes)
-    return Dataset(streams=streams, inputs=[InputFile.of(path, "tlog")], notes=notes)
+    lost = sum(scan.lost.values())
+    if lost:
+        worst = ", ".join(f"sys {s} comp {c}: {n}" for (s, c), n in scan.lost.most_common(3))
+        notes.append(f"{path}: {lost} packet(s) missing from the MAVLink sequence numbers ({worst}): lost on the "
+                     "link or corrupt")
+    streams = _streams(path, scan, notes) + _other_streams(path, scan, notes)
+    dataset = Dataset(streams=streams, inputs=[InputFile.of(path, "tlog")], notes=notes)
+    dataset.__dict__.setdefault("metadata", {}).update(  # until Dataset has a ``metadata`` field
+        {"format": "tlog", "dropped": lost, "senders": sorted(scan.last_seq)})
+    return dataset
 
 
 # The reader protocol of calibgraph.readers (see its docstring).

@@ -1,0 +1,134 @@
+"""``calibgraph inspect [SENSOR=]LOG [--json]``: what a log holds, before calibrating with it.
+
+Reads the file with :func:`calibgraph.readers.read_input` (any format calibgraph reads) and lists
+each stream: sensor, instance, source, sample count, rate, first and last time, units, and gaps
+(time steps longer than twice the median step). Below the table: the packets the log lost (where
+the format can tell) and the reader's warnings. ``--json`` prints the same as one JSON object,
+documented in docs/inspect.md. Errors are the usual one line, ``calibgraph: error: ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calibgraph.dataset import Dataset, Stream
+from calibgraph.errors import InputError
+
+_SENSOR = re.compile(r"^[a-z][a-z0-9_]*$")
+GAP_FACTOR = 2.0  # a step longer than this many median steps is a gap
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def stream_summary(stream: Stream) -> dict[str, Any]:
+    """One stream's row: sensor, instance, source, count, rate_hz, t_start, t_end, units, gaps.
+
+    The rate is 1 / the median of the positive time steps (rows that share a time, like the
+    satellites of one raw GNSS epoch, count once); 0 with fewer than two distinct times. Gaps are
+    the steps longer than ``GAP_FACTOR`` median steps. Every number is finite (JSON has no NaN).
+    """
+    t = np.asarray(stream.t, dtype=np.float64)
+    steps = np.diff(t)
+    steps = steps[np.isfinite(steps) & (steps > 0)]
+    median = float(np.median(steps)) if len(steps) else 0.0
+    rate = 1.0 / median if median > 0 else 0.0
+    gaps = int(np.count_nonzero(steps > GAP_FACTOR * median)) if median > 0 else 0
+    finite_t = t[np.isfinite(t)]
+    return {
+        "sensor": stream.sensor,
+        "instance": int(stream.instance),
+        "source": stream.source,
+        "count": int(stream.count),
+        "rate_hz": _finite(round(rate, 3)) or 0.0,
+        "t_start": _finite(round(float(finite_t[0]), 6)) if len(finite_t) else None,  # µs: the logs' resolution
+        "t_end": _finite(round(float(finite_t[-1]), 6)) if len(finite_t) else None,
+        "units": stream.units,
+        "gaps": gaps,
+    }
+
+
+def summarize(dataset: Dataset) -> dict[str, Any]:
+    """``{"streams": [stream_summary...], "dropped": int, "warnings": [str]}`` of a dataset.
+
+    ``dropped`` is what the reader counted as lost (MAVLink sequence gaps in a tlog, logger
+    dropouts in a ULog, corrupt stretches in a DataFlash log; 0 where the format cannot tell).
+    """
+    meta = getattr(dataset, "metadata", None) or {}
+    return {
+        "streams": [stream_summary(s) for s in dataset.streams],
+        "dropped": int(meta.get("dropped", 0) or 0),
+        "warnings": [str(n) for n in dataset.notes],
+    }
+
+
+def _fmt_time(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def _short(text: str, width: int = 32) -> str:
+    """Long unit lists (raw GNSS has 15 columns) cut for the table; the JSON has them whole."""
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def format_table(summary: dict[str, Any], parameters: int = 0) -> str:
+    """The summary as an aligned text table, then the lost packets and the warnings."""
+    head = ("sensor", "inst", "source", "count", "rate Hz", "start s", "end s", "units", "gaps")
+    rows = [head] + [
+        (s["sensor"], str(s["instance"]), s["source"], str(s["count"]), f"{s['rate_hz']:.1f}",
+         _fmt_time(s["t_start"]), _fmt_time(s["t_end"]), _short(s["units"]), str(s["gaps"]))
+        for s in summary["streams"]
+    ]
+    numeric = {1, 3, 4, 5, 6, 8}
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    lines = ["  ".join(c.rjust(w) if i in numeric else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))).rstrip()
+             for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append("")
+    lines.append(f"dropped packets: {summary['dropped']}")
+    if parameters:
+        lines.append(f"vehicle parameters: {parameters}")
+    if summary["warnings"]:
+        lines.append(f"warnings ({len(summary['warnings'])}):")
+        lines.extend(f"  - {w}" for w in summary["warnings"])
+    return "\n".join(lines)
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser("inspect", help="list the streams a log holds (sensor, rate, span, gaps)",
+                              description="List the streams of a log or table: counts, rates, time span, units, gaps.")
+    p.add_argument("log", metavar="[SENSOR=]LOG",
+                   help="the log (.tlog, .ulg, .bin, ...) or table; SENSOR=PATH names a one-sensor table's sensor")
+    p.add_argument("--json", action="store_true", help="print one JSON object (see docs/inspect.md)")
+    p.set_defaults(handler=run)
+
+
+def _parse_target(text: str) -> tuple[Path, str | None]:
+    name, sep, rest = text.partition("=")
+    if sep and _SENSOR.match(name) and rest and not Path(text).exists():
+        return Path(rest), name
+    return Path(text), None
+
+
+def run(args: argparse.Namespace) -> int:
+    from calibgraph.readers import TableOptions, read_input
+
+    path, sensor = _parse_target(args.log)
+    if not path.exists():
+        raise InputError(path, "no such file", hint="check the path given to inspect")
+    dataset = read_input(path, TableOptions(sensor=sensor))
+    summary = summarize(dataset)
+    if args.json:
+        print(json.dumps(summary, indent=2, allow_nan=False, ensure_ascii=False))
+    else:
+        meta = getattr(dataset, "metadata", None) or {}
+        print(format_table(summary, len(meta.get("parameters", {}) or {})))
+    return 0

@@ -1,0 +1,624 @@
+"""ArduPilot DataFlash logs (``.bin``, the vehicle's on-board log).
+
+A log is a sequence of records ``A3 95 <type> <payload>``; FMT records (type 128, ``BBnNZ``:
+Type, Length, Name, Format, Columns) define each type's layout, FMTU/UNIT/MULT records (newer
+firmware) its units and multipliers. Definitions: ArduPilot ``libraries/AP_Logger/LogStructure.h``
+and the ``LogStructure.h`` of AP_InertialSensor, AP_Compass, AP_Baro, AP_GPS; format characters as
+pymavlink's ``DFReader.FORMAT_TO_STRUCT`` (whose table this module uses).
+
+Messages read (instance: the ``I``/``Instance`` field, else the digit of IMU2, MAG3, BAR2, GPS2, ...):
+
+=========  ========  ===================================================================
+message    sensor    values (units)
+=========  ========  ===================================================================
+IMU        accel     AccX, AccY, AccZ (m/s^2), time TimeUS
+           gyro      GyrX, GyrY, GyrZ (rad/s)
+ACC, GYR   accel,    AccX.. (m/s^2) / GyrX.. (rad/s), time SampleUS (when the sensor sampled),
+           gyro      TimeUS where SampleUS is absent or 0 (ACC1.. / GYR1.. in old logs)
+ISBH+ISBD  accel,    the raw batch sampler (INS_LOG_BAT_*): ISBH gives type (0 accel, 1 gyro),
+           gyro      instance, multiplier ``mul``, ``smp_cnt``, SampleUS of the first sample and
+                     ``smp_rate``; each ISBD carries 32 x, y, z int16 samples, value = x / mul,
+                     sample k at SampleUS + k / smp_rate
+MAG        mag       MagX, MagY, MagZ: milligauss × 1e-3 -> gauss
+BARO       baro      Press (Pa), Temp (degC; centi-degrees × 0.01 where stored as integers)
+GPS        gps       Lat, Lng (deg), Alt (m above MSL); samples with Status < 2 (no fix) dropped
+RFND       range     Dist (m); stored as uint16 hundredths (format ``C``) in current firmware,
+                     integer cm in some older ones (FMTU units, else cm assumed for integers);
+                     old logs' Dist1/Dist2 become instances 0 and 1
+ATT        attitude  Roll, Pitch, Yaw: deg -> rad
+GRXH+GRXS  gnss_raw  one row per satellite measurement (u-blox RXM-RAWX, GPS_RAW_DATA=1), see
+                     :data:`GNSS_RAW_COLUMNS`; all rows of one epoch share its time
+PARM       --        Name, Value: ``dataset.metadata["parameters"]`` (the last value of each)
+=========  ========  ===================================================================
+
+Columns: baro is (pressure Pa, temperature degC); gps is (lat deg, lon deg, alt m). Time is the
+boot clock, TimeUS (µs; TimeMS in very old logs) -> s. Where FMTU gives a multiplier for an
+integer field that its format character does not already scale, it is applied.
+
+Framing is done here, with pymavlink's format table and ``DFFormat``, rather than by
+``DFReader_binary``: both of DFReader's indexers stop at the first record of an unknown type
+(everything after a corrupt byte is lost), they print to stdout/stderr, the constructor walks the
+whole log message by message to find a clock, and decoding is one Python object per record. Here
+records are located in one pass (resynchronising on the next ``A3 95`` after junk, and accepting a
+record only when the next one starts where its length says), then each type is decoded at once
+with numpy. Junk, records cut off at the end and samples whose time does not increase are dropped
+and noted.
+"""
+
+from __future__ import annotations
+
+import mmap
+import re
+import struct
+from array import array
+from collections import Counter
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+@lru_cache(maxsize=1)
+def _format_to_struct() -> dict:
+    """pymavlink's DataFlash format table, imported on first use (not when sniffing files)."""
+    from pymavlink.DFReader import FORMAT_TO_STRUCT
+
+    return FORMAT_TO_STRUCT
+
+from calibgraph.dataset import Dataset, InputFile, Stream
+from calibgraph.errors import InputError
+
+FORMAT = "dataflash"
+HEAD = b"\xa3\x95"
+FMT_TYPE = 0x80
+GNSS_RAW_COLUMNS = (
+    "prMes m", "cpMes cycles", "doMes Hz", "gnss id", "sv id", "freq id", "lock ms", "cno dB-Hz",
+    "prD", "cpD", "doD", "trk", "rcvTime s", "week", "leapS s",
+)
+_HINT = "pass the .bin log downloaded from the vehicle (Mission Planner / MAVProxy log download, or the SD card)"
+_NUMPY_CODES = {"b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4", "q": "<i8", "Q": "<u8",
+                "f": "<f4", "d": "<f8", "e": "<f2"}
+_PADDING = (b"\x00\x00\x00", b"\xff\xff\xff")  # erased flash / block padding after the last record
+_INSTANCE_SUFFIX = re.compile(r"^([A-Z]+?)(\d)$")
+
+
+@dataclass
+class _Format:
+    """One FMT definition and where its records are."""
+
+    type: int
+    name: str
+    length: int  # whole record, head and type byte included
+    chars: str
+    columns: list[str]
+    dtype: np.dtype
+    offsets: array = field(default_factory=lambda: array("q"))  # int64: 8 bytes a record
+    unit_ids: str = ""
+    mult_ids: str = ""
+
+
+def _dtype(chars: str, columns: list[str]) -> np.dtype:
+    """Packed little-endian numpy dtype of a payload; raises KeyError/ValueError if not valid."""
+    names, formats, offsets = [], [], []
+    offset = 0
+    for char, column in zip(chars, columns):
+        code = _format_to_struct()[char][0]
+        if char == "a":
+            np_code: Any = ("<i2", (32,))
+        elif code.endswith("s"):
+            np_code = f"S{code[:-1]}"
+        else:
+            np_code = _NUMPY_CODES[code]
+        names.append(column)
+        formats.append(np_code)
+        offsets.append(offset)
+        offset += struct.calcsize("<" + code)
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": offset})
+
+
+def _text(raw: bytes) -> str:
+    return raw.split(b"\0", 1)[0].decode("ascii", errors="replace")
+
+
+@lru_cache(maxsize=1)
+def _fmt() -> _Format:
+    """The FMT record's own format (built on first use: it needs pymavlink's table)."""
+    return _Format(FMT_TYPE, "FMT", 89, "BBnNZ", ["Type", "Length", "Name", "Format", "Columns"],
+                   _dtype("BBnNZ", ["Type", "Length", "Name", "Format", "Columns"]))
+
+
+def _parse_fmt(payload: bytes) -> _Format | None:
+    """The format an FMT payload defines, or None when it is not a sound definition."""
+    try:
+        mtype, length = payload[0], payload[1]
+        name, chars, columns = _text(payload[2:6]), _text(payload[6:22]), _text(payload[22:86]).split(",")
+        if mtype == FMT_TYPE:  # logs start by defining FMT itself; only the standard layout is sound
+            return _fmt() if (name, chars, length) == ("FMT", "BBnNZ", 89) else None
+        if not name or not name.isprintable() or not chars or len(columns) != len(chars) or len(set(columns)) != len(columns):
+            return None
+        dtype = _dtype(chars, columns)
+    except (KeyError, ValueError, TypeError, IndexError):
+        return None
+    if dtype.itemsize + 3 != length:
+        return None
+    return _Format(mtype, name, length, chars, columns, dtype)
+
+
+@dataclass
+class _Index:
+    """Where every record is, per format, after one pass over the log."""
+
+    formats: list[_Format] = field(default_factory=list)  # every definition seen, in order
+    bad_stretches: int = 0
+    bad_bytes: int = 0
+    truncated_bytes: int = 0
+
+
+def _index(data: Any) -> _Index:
+    """One pass over the records. ``data`` supports len, indexing, slicing and ``find`` (bytes, mmap)."""
+    index = _Index()
+    current: dict[int, _Format] = {FMT_TYPE: _fmt()}
+    n = len(data)
+    pos = 0
+    lost_at: int | None = None  # start of the junk being skipped, while out of sync
+
+    def sound(end: int) -> bool:
+        return end + 3 > n or data[end] == 0xA3 and data[end + 1] == 0x95 or data[end : end + 3] in _PADDING
+
+    while pos + 3 <= n:
+        fmt = current.get(data[pos + 2]) if data[pos] == 0xA3 and data[pos + 1] == 0x95 else None
+        if fmt is not None:
+            end = pos + fmt.length
+            if end > n:
+                if lost_at is None:
+                    index.truncated_bytes = n - pos
+                    return index
+                fmt = None
+            elif not sound(end):
+                fmt = None
+            elif fmt is _fmt():
+                new = _parse_fmt(bytes(data[pos + 3 : end]))
+                if new is None:
+                    fmt = None
+                elif new is not _fmt():
+                    old = current.get(new.type)
+                    if old is None or (old.name, old.chars, old.columns) != (new.name, new.chars, new.columns):
+                        current[new.type] = new
+                        index.formats.append(new)
+            else:
+                fmt.offsets.append(pos)
+        if fmt is None:
+            if lost_at is None:
+                lost_at = pos
+            found = data.find(HEAD, pos + 1)
+            if found < 0:
+                break
+            pos = found
+            continue
+        if lost_at is not None:
+            index.bad_stretches += 1
+            index.bad_bytes += pos - lost_at
+            lost_at = None
+        pos = end
+    if lost_at is not None:
+        tail = bytes(data[lost_at:])
+        if tail.strip(b"\0") and tail.strip(b"\xff"):  # padding at the end is not damage
+            index.bad_stretches += 1
+            index.bad_bytes += n - lost_at
+    elif pos < n:
+        index.truncated_bytes = n - pos
+    return index
+
+
+def _records(data: Any, fmt: _Format) -> np.ndarray:
+    """All records of ``fmt`` as a structured array (copied out of ``data``)."""
+    if not fmt.offsets:
+        return np.zeros(0, dtype=fmt.dtype)
+    raw = np.frombuffer(data, dtype=np.uint8)
+    try:
+        size = fmt.dtype.itemsize
+        starts = np.frombuffer(fmt.offsets, dtype=np.int64) + 3
+        # Every window of ``size`` bytes, as a view (no copy); picking rows copies just the records.
+        windows = np.lib.stride_tricks.as_strided(raw, shape=(len(raw) - size + 1, size), strides=(1, 1),
+                                                  writeable=False)
+        block = windows[starts]
+        del windows
+        return block.view(fmt.dtype).reshape(-1)
+    finally:
+        del raw
+
+
+# --- units ---------------------------------------------------------------------------------------
+
+_UNIT_FACTORS = {"cm": 1e-2, "mm": 1e-3, "mGauss": 1e-3, "mG": 1e-3, "hPa": 100.0, "mbar": 100.0, "cdegC": 1e-2,
+                 "cdeg": 1e-2}
+
+
+@dataclass
+class _Units:
+    """UNIT and MULT tables of the log (FMTU refers to their one-character ids)."""
+
+    labels: dict[str, str] = field(default_factory=dict)
+    mults: dict[str, float] = field(default_factory=dict)
+
+
+def _column(rec: np.ndarray, fmt: _Format, name: str, units: _Units, int_default: float = 1.0) -> tuple[np.ndarray, float]:
+    """Column ``name`` as float64 in the unit ArduPilot documents for it, and the factor applied.
+
+    A format character's own multiplier (c, C, e, E, L) is applied; otherwise FMTU's multiplier
+    and unit label where the log has them; otherwise ``int_default`` for integer fields.
+    """
+    i = fmt.columns.index(name)
+    char = fmt.chars[i]
+    values = rec[name].astype(np.float64)
+    factor = _format_to_struct()[char][1]
+    if factor is None:
+        mult_id = fmt.mult_ids[i] if i < len(fmt.mult_ids) else ""
+        unit_id = fmt.unit_ids[i] if i < len(fmt.unit_ids) else ""
+        mult = units.mults.get(mult_id) if mult_id not in ("-", "?") else None  # '-' none, '?' not worked out
+        if mult:
+            factor = mult
+        else:
+            factor = 1.0 if char in "fdg" else int_default
+        factor *= _UNIT_FACTORS.get(units.labels.get(unit_id, ""), 1.0)
+    return (values * factor if factor != 1.0 else values), factor
+
+
+def _time(rec: np.ndarray, fmt: _Format) -> tuple[str, np.ndarray]:
+    """Boot time in µs (int64): TimeUS, or TimeMS × 1000 in very old logs."""
+    if "TimeUS" in fmt.columns:
+        return "TimeUS", rec["TimeUS"].astype(np.int64)
+    if "TimeMS" in fmt.columns:
+        return "TimeMS", rec["TimeMS"].astype(np.int64) * 1000
+    raise KeyError("TimeUS")
+
+
+def _instances(rec: np.ndarray, fmt: _Format, field_names: tuple[str, ...] = ("I", "Instance")) -> list[tuple[int, np.ndarray]]:
+    """(instance, row mask) for each instance: from the instance field, else the name's digit."""
+    for name in field_names:
+        if name in fmt.columns:
+            ids = rec[name].astype(np.int64)
+            return [(int(i), ids == i) for i in np.unique(ids)]
+    match = _INSTANCE_SUFFIX.match(fmt.name)  # IMU2, BAR2, GPS2, ACC2: the second sensor (instance 1)
+    instance = max(int(match.group(2)) - 1, 0) if match else 0
+    return [(instance, np.ones(len(rec), dtype=bool))]
+
+
+def _base(name: str) -> str:
+    match = _INSTANCE_SUFFIX.match(name)
+    return match.group(1) if match else name
+
+
+# --- streams -------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Raw:
+    sensor: str
+    instance: int
+    t_us: np.ndarray
+    values: np.ndarray
+    units: str
+    source: str
+    conversion: str = "none"
+    ordered: bool = True  # False: rows may share a time (raw GNSS epochs); keep them all
+
+
+def _triplet(rec: np.ndarray, fmt: _Format, names: tuple[str, str, str], units: _Units) -> np.ndarray:
+    return np.column_stack([_column(rec, fmt, n, units)[0] for n in names])
+
+
+def _imu_like(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+    out: list[_Raw] = []
+    time_field, t = _time(rec, fmt)
+    if "SampleUS" in fmt.columns:
+        sample = rec["SampleUS"].astype(np.int64)
+        if np.all(sample > 0):
+            time_field, t = "SampleUS", sample
+    parts = [("accel", ("AccX", "AccY", "AccZ"), "m/s^2"), ("gyro", ("GyrX", "GyrY", "GyrZ"), "rad/s")]
+    for instance, rows in _instances(rec, fmt):
+        for sensor, names, unit in parts:
+            if all(n in fmt.columns for n in names):
+                out.append(_Raw(sensor, instance, t[rows], _triplet(rec[rows], fmt, names, units), unit,
+                                f"{fmt.name}@{time_field}"))
+    return out
+
+
+def _mag(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+    time_field, t = _time(rec, fmt)
+    out = []
+    for instance, rows in _instances(rec, fmt):
+        cols = [_column(rec[rows], fmt, n, units, int_default=1e-3) for n in ("MagX", "MagY", "MagZ")]
+        factor = cols[0][1]
+        conversion = "none" if factor == 1.0 else f"milligauss × {factor:g} -> gauss"
+        out.append(_Raw("mag", instance, t[rows], np.column_stack([c[0] for c in cols]), "gauss",
+                        f"{fmt.name}@{time_field}", conversion))
+    return out
+
+
+def _baro(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+    time_field, t = _time(rec, fmt)
+    out = []
+    for instance, rows in _instances(rec, fmt):
+        press, _ = _column(rec[rows], fmt, "Press", units)
+        conversion = "none"
+        finite = press[np.isfinite(press)]
+        if len(finite) and 0.0 < float(np.median(np.abs(finite))) < 2000.0:
+            press, conversion = press * 100.0, "hPa × 100 -> Pa (by magnitude)"
+        cols, unit = [press], "Pa"
+        if "Temp" in fmt.columns:
+            temp, factor = _column(rec[rows], fmt, "Temp", units, int_default=1e-2)
+            cols.append(temp)
+            unit = "Pa, degC"
+            if factor != 1.0:
+                conversion = ("" if conversion == "none" else conversion + "; ") + f"Temp × {factor:g} -> degC"
+        out.append(_Raw("baro", instance, t[rows], np.column_stack(cols), unit, f"{fmt.name}@{time_field}", conversion))
+    return out
+
+
+def _gps(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+    time_field, t = _time(rec, fmt)
+    lat, f_lat = _column(rec, fmt, "Lat", units, int_default=1e-7)
+    lng, _ = _column(rec, fmt, "Lng", units, int_default=1e-7)
+    alt, f_alt = _column(rec, fmt, "Alt", units, int_default=1e-2)
+    values = np.column_stack([lat, lng, alt])
+    conversion = f"Lat, Lng × {f_lat:g} -> deg; Alt × {f_alt:g} -> m"
+    fixed = rec["Status"].astype(np.int64) >= 2 if "Status" in fmt.columns else np.ones(len(rec), dtype=bool)
+    return [_Raw("gps", instance, t[rows & fixed], values[rows & fixed], "deg, deg, m", f"{fmt.name}@{time_field}",
+                 conversion) for instance, rows in _instances(rec, fmt)]
+
+
+def _range(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+    time_field, t = _time(rec, fmt)
+    out = []
+    if "Dist" in fmt.columns:
+        dist, factor = _column(rec, fmt, "Dist", units, int_default=1e-2)
+        for instance, rows in _instances(rec, fmt):
+            out.append(_Raw("range", instance, t[rows], dist[rows, None], "m", f"{fmt.name}@{time_field}",
+                            "none" if factor == 1.0 else f"Dist × {factor:g} -> m"))
+    for instance, name in ((0, "Dist1"), (1, "Dist2")):  # old logs: two range finders in one message
+        if name in fmt.columns:
+            dist, factor = _column(rec, fmt, name, units, int_default=1e-2)
+            out.append(_Raw("range", instance, t, dist[:, None], "m", f"{fmt.name}.{name}@{time_field}",
+                            "none" if factor == 1.0 else f"{name} × {factor:g} -> m"))
+    return out
+
+
+def _attitude(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+    time_field, t = _time(rec, fmt)
+    values = np.radians(_triplet(rec, fmt, ("Roll", "Pitch", "Yaw"), units))
+    return [_Raw("attitude", 0, t, values, "rad", f"{fmt.name}@{time_field}", "Roll, Pitch, Yaw deg -> rad")]
+
+
+_HANDLERS = {"IMU": _imu_like, "ACC": _imu_like, "GYR": _imu_like, "MAG": _mag, "BARO": _baro, "BAR": _baro,
+             "GPS": _gps, "RFND": _range, "ATT": _attitude}
+_SENSOR_ORDER = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 5, "gnss_raw": 6, "attitude": 7}
+
+
+def _batches(heads: np.ndarray, head_offsets: np.ndarray, data: np.ndarray, data_offsets: np.ndarray,
+             notes: list[str], path: Path) -> list[_Raw]:
+    """ISBH/ISBD batch samples: each ISBD belongs to the latest ISBH before it with the same N."""
+    if len(heads) == 0 or len(data) == 0:
+        return []
+    owner = np.searchsorted(head_offsets, data_offsets, side="right") - 1
+    ok = owner >= 0
+    owner_c = np.clip(owner, 0, None)
+    ok &= heads["N"][owner_c] == data["N"]
+    mul = heads["mul"].astype(np.float64)[owner_c]
+    rate = heads["smp_rate"].astype(np.float64)[owner_c]
+    ok &= (mul > 0) & (rate > 0) & np.isfinite(rate)
+    if (~ok).any():
+        notes.append(f"{path}: ISBD: dropped {int((~ok).sum())} of {len(data)} batch records without a matching "
+                     "ISBH header (or with multiplier or rate 0)")
+    owner, rows = owner[ok], data[ok]
+    mul, rate = mul[ok], rate[ok]
+    k = rows["seqno"].astype(np.int64)[:, None] * 32 + np.arange(32)  # sample index within its batch
+    valid = k < heads["smp_cnt"].astype(np.int64)[owner][:, None]
+    t_us = heads["SampleUS"].astype(np.float64)[owner][:, None] + k * (1e6 / rate[:, None])
+    xyz = np.stack([rows[a].astype(np.float64) / mul[:, None] for a in ("x", "y", "z")], axis=-1)
+    out = []
+    sensor_type = heads["type"].astype(np.int64)[owner]
+    instance = heads["instance"].astype(np.int64)[owner]
+    for stype, sensor, unit in ((0, "accel", "m/s^2"), (1, "gyro", "rad/s")):
+        for inst in np.unique(instance[sensor_type == stype]):
+            sel = (sensor_type == stype) & (instance == inst)
+            mask = valid[sel]
+            t = t_us[sel][mask]
+            order = np.argsort(t, kind="stable")
+            out.append(_Raw(sensor, int(inst), t[order], xyz[sel][mask][order], unit, "ISBD@SampleUS+k/smp_rate",
+                            "int16 / ISBH.mul"))
+    return out
+
+
+def _gnss_raw(heads: np.ndarray, head_offsets: np.ndarray, meas: np.ndarray, meas_offsets: np.ndarray) -> list[_Raw]:
+    if len(meas) == 0:
+        return []
+    owner = np.searchsorted(head_offsets, meas_offsets, side="right") - 1 if len(heads) else np.full(len(meas), -1)
+    cols = [meas[c].astype(np.float64) for c in ("prMes", "cpMes", "doMes", "gnss", "sv", "freq", "lock", "cno",
+                                                 "prD", "cpD", "doD", "trk")]
+    for c in ("rcvTime", "week", "leapS"):
+        col = np.full(len(meas), np.nan)
+        if len(heads):
+            col[owner >= 0] = heads[c].astype(np.float64)[owner[owner >= 0]]
+        cols.append(col)
+    return [_Raw("gnss_raw", 0, meas["TimeUS"].astype(np.int64), np.column_stack(cols), ", ".join(GNSS_RAW_COLUMNS),
+                 "GRXS+GRXH@TimeUS", ordered=False)]
+
+
+def _clean(path: Path, raw: _Raw, notes: list[str]) -> Stream | None:
+    """Drop samples with a non-finite value or a time that does not increase; None if none is left.
+
+    For ``ordered=False`` streams (raw GNSS: one row per satellite, an epoch's rows share a time)
+    equal times are kept and only the time and the measurements need be finite.
+    """
+    values = raw.values.reshape(len(raw.t_us), -1)
+    t = np.asarray(raw.t_us, dtype=np.float64)
+    checked = values if raw.ordered else values[:, :3]
+    finite = np.isfinite(checked).all(axis=1) & np.isfinite(t)
+    keep = finite.copy()
+    if len(t) > 1:
+        prior = np.maximum.accumulate(np.where(finite, t, -np.inf))[:-1]
+        keep[1:] &= (t[1:] > prior) if raw.ordered else (t[1:] >= prior)
+    label = f"{raw.sensor}[{raw.instance}] from {raw.source}"
+    if (~finite).any():
+        notes.append(f"{path}: {label}: dropped {int((~finite).sum())} of {len(t)} samples with a NaN or infinite value")
+    back = int((finite & ~keep).sum())
+    if back:
+        notes.append(f"{path}: {label}: dropped {back} of {len(t)} samples whose time did not increase "
+                     "(duplicates, or the clock went back: a reboot)")
+    if not keep.any():
+        return None
+    return Stream(raw.sensor, raw.instance, t[keep] * 1e-6, np.ascontiguousarray(values[keep], dtype=np.float64),
+                  raw.units, raw.source, path, raw.conversion)
+
+
+def _open(path: Path) -> tuple[Any, Any]:
+    try:
+        handle = open(path, "rb")
+    except OSError as exc:
+        raise InputError(path, f"cannot be read ({exc.strerror or exc})", hint="check the file's permissions") from None
+    try:
+        return handle, mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ)
+    except (ValueError, OSError):  # empty, or a file that cannot be mapped: read it instead
+        data = handle.read()
+        handle.close()
+        return None, data
+
+
+def _units(data: Any, by_name: dict[str, _Format]) -> _Units:
+    units = _Units()
+    for name, fmt in by_name.items():
+        if name == "UNIT" and {"Id", "Label"} <= set(fmt.columns):
+            rec = _records(data, fmt)
+            units.labels.update({chr(int(i) & 0x7F): _text(bytes(lab)) for i, lab in zip(rec["Id"], rec["Label"])})
+        elif name == "MULT" and {"Id", "Mult"} <= set(fmt.columns):
+            rec = _records(data, fmt)
+            units.mults.update({chr(int(i) & 0x7F): float(f"{float(m):.7g}") for i, m in zip(rec["Id"], rec["Mult"])})
+    fmtu = by_name.get("FMTU")
+    if fmtu is not None and {"FmtType", "UnitIds", "MultIds"} <= set(fmtu.columns):
+        rec = _records(data, fmtu)
+        types = {f.type: f for f in by_name.values()}
+        for ftype, uids, mids in zip(rec["FmtType"], rec["UnitIds"], rec["MultIds"]):
+            target = types.get(int(ftype))
+            if target is not None:
+                target.unit_ids, target.mult_ids = _text(bytes(uids)), _text(bytes(mids))
+    return units
+
+
+def _parameters(data: Any, fmt: _Format | None) -> tuple[dict[str, float], int]:
+    if fmt is None or not {"Name", "Value"} <= set(fmt.columns):
+        return {}, 0
+    rec = _records(data, fmt)
+    params: dict[str, float] = {}
+    changed = 0
+    for raw_name, value in zip(rec["Name"], rec["Value"]):
+        name, value = _text(bytes(raw_name)), float(value)
+        if name in params and params[name] != value:
+            changed += 1
+        params[name] = value
+    return params, changed
+
+
+def _read(path: Path, data: Any) -> Dataset:
+    index = _index(data)
+    # The last definition of each name wins (a log redefines a type only after a firmware change).
+    by_name: dict[str, _Format] = {}
+    for fmt in index.formats:
+        if fmt.offsets or fmt.name not in by_name:
+            by_name[fmt.name] = fmt
+    units = _units(data, by_name)
+    notes: list[str] = []
+    raws: list[_Raw] = []
+    for name, fmt in by_name.items():
+        handler = _HANDLERS.get(_base(name)) or _HANDLERS.get(name)
+        if handler is None or not fmt.offsets:
+            continue
+        try:
+            raws.extend(handler(_records(data, fmt), fmt, units))
+        except (KeyError, ValueError) as exc:
+            notes.append(f"{path}: {name} has an unexpected layout ({fmt.chars}: {','.join(fmt.columns)}; missing {exc}); skipped")
+    isbh, isbd = by_name.get("ISBH"), by_name.get("ISBD")
+    if isbh is not None and isbd is not None and isbh.offsets and isbd.offsets:
+        try:
+            raws.extend(_batches(_records(data, isbh), np.frombuffer(isbh.offsets, dtype=np.int64),
+                                 _records(data, isbd), np.frombuffer(isbd.offsets, dtype=np.int64), notes, path))
+        except (KeyError, ValueError) as exc:
+            notes.append(f"{path}: ISBH/ISBD have an unexpected layout (missing {exc}); batch samples skipped")
+    grxh, grxs = by_name.get("GRXH"), by_name.get("GRXS")
+    if grxs is not None and grxs.offsets:
+        try:
+            heads = _records(data, grxh) if grxh is not None else np.zeros(0)
+            head_offsets = np.frombuffer(grxh.offsets, dtype=np.int64) if grxh else np.zeros(0, np.int64)
+            raws.extend(_gnss_raw(heads, head_offsets, _records(data, grxs), np.frombuffer(grxs.offsets, dtype=np.int64)))
+        except (KeyError, ValueError) as exc:
+            notes.append(f"{path}: GRXH/GRXS have an unexpected layout (missing {exc}); raw GNSS skipped")
+    params, changed = _parameters(data, by_name.get("PARM"))
+
+    streams = [s for s in (_clean(path, raw, notes) for raw in raws) if s is not None]
+    # IMU (what the autopilot used) first, then the per-sensor ACC/GYR, then the raw batches.
+    priority = {"IMU": 0, "ACC": 1, "GYR": 1, "ISBD": 2}
+    streams.sort(key=lambda s: (_SENSOR_ORDER.get(s.sensor, 99), s.instance,
+                                priority.get(_base(s.source.split("@")[0].split(".")[0]), 0)))
+    if index.bad_stretches:
+        notes.append(f"{path}: skipped {index.bad_stretches} stretch(es) of {index.bad_bytes} bytes that were not "
+                     "valid DataFlash records (corrupt or junk)")
+    if index.truncated_bytes:
+        notes.append(f"{path}: the file ends inside a record; dropped its last {index.truncated_bytes} bytes")
+    if changed:
+        notes.append(f"{path}: {changed} parameter change(s) during the log; metadata keeps the last values")
+    if not streams:
+        found = Counter({f.name: len(f.offsets) for f in by_name.values() if f.offsets})
+        if not found and not index.formats:
+            raise InputError(path, "not an ArduPilot DataFlash log: no FMT record (A3 95 80 ...) found", hint=_HINT)
+        have = ", ".join(f"{k}×{v}" for k, v in found.most_common()) or "no records"
+        raise InputError(path, f"holds no sensor data (IMU, ACC, GYR, ISBD, MAG, BARO, GPS, RFND, ATT, GRXS); found {have}",
+                         hint="enable LOG_BITMASK IMU / RAW IMU (and INS_RAW_LOG_OPT or INS_LOG_BAT_* for raw samples)")
+    dataset = Dataset(streams=streams, inputs=[InputFile.of(path, FORMAT)], notes=notes)
+    dataset.__dict__.setdefault("metadata", {}).update(  # until Dataset has a ``metadata`` field
+        {"format": FORMAT, "dropped": index.bad_stretches, "parameters": params})
+    return dataset
+
+
+def read_dataflash(path: Path) -> Dataset:
+    """Read the sensor streams and parameters of an ArduPilot DataFlash log (see the module docstring).
+
+    Raises InputError when the file is missing, unreadable, not a DataFlash log or holds no sensor data.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "no such file", hint="check the path of the .bin log")
+    handle, data = _open(path)
+    try:
+        with np.errstate(all="ignore"):  # damaged values (NaN, inf) are dropped in _clean, and noted
+            return _read(path, data)
+    except InputError:
+        raise
+    except Exception as exc:  # a damaged file must end in an InputError, never a traceback
+        raise InputError(path, f"cannot be parsed as a DataFlash log ({type(exc).__name__}: {exc})", hint=_HINT) from None
+    finally:
+        if handle is not None:
+            try:
+                data.close()
+            except BufferError:  # a numpy view still refers to it; the garbage collector closes it
+                pass
+            handle.close()
+
+
+def sniff(path: Path) -> bool:
+    """A ``.bin`` file, or one that starts with the DataFlash head bytes A3 95."""
+    path = Path(path)
+    if not path.is_file():
+        return False
+    if path.suffix.lower() == ".bin":
+        return True
+    try:
+        with open(path, "rb") as handle:
+            return handle.read(2) == HEAD
+    except OSError:
+        return False
+
+
+def read(path: Path, options: Any = None) -> Dataset:
+    return read_dataflash(Path(path))

@@ -1,0 +1,378 @@
+"""PX4 flight logs (ULog, ``.ulg``), read with pyulog.
+
+Topics read (message definitions: PX4-Autopilot ``msg/*.msg``; one stream per topic and ``multi_id``,
+which is the stream's instance; several topics of one sensor are separate streams, never merged):
+
+=====================  =========  ==============================================================
+topic                  sensor     values (units)
+=====================  =========  ==============================================================
+sensor_combined        accel      ``accelerometer_m_s2[0..2]`` (m/s^2), time ``timestamp`` +
+                                  ``accelerometer_timestamp_relative``
+                       gyro       ``gyro_rad[0..2]`` (rad/s; ``gyro_rad_s`` in old logs), ``timestamp``
+                       mag        ``magnetometer_ga[0..2]`` (gauss), old logs only, time ``timestamp``
+                                  + ``magnetometer_timestamp_relative``; repeats of one sample dropped
+                       baro       ``baro_pres_mbar`` × 100 -> Pa, ``baro_temp_celcius`` (old logs only)
+sensor_accel           accel      ``x, y, z`` (m/s^2)
+sensor_gyro            gyro       ``x, y, z`` (rad/s)
+sensor_mag             mag        ``x, y, z`` (gauss)
+vehicle_magnetometer   mag        ``magnetometer_ga[0..2]`` (gauss)
+sensor_baro            baro       ``pressure`` (Pa; hPa in PX4 before about v1.13, recognised by its
+                                  magnitude and × 100), ``temperature`` (degC)
+vehicle_air_data       baro       ``baro_pressure_pa`` (Pa), ``baro_temp_celcius`` (degC)
+distance_sensor        range      ``current_distance`` (m)
+vehicle_gps_position,  gps        ``lat, lon`` (int32, 1e-7 deg) and ``alt`` (int32, mm above MSL) in
+sensor_gps                        older logs; ``latitude_deg, longitude_deg`` (deg) and
+                                  ``altitude_msl_m`` (m) in newer; samples without a fix (fix_type < 2)
+                                  are dropped
+vehicle_attitude       attitude   roll, pitch, yaw (rad, ZYX Euler angles) from ``q[0..3]`` (w, x, y, z)
+=====================  =========  ==============================================================
+
+Columns: baro is (pressure Pa, temperature degC) or pressure alone; gps is (lat deg, lon deg,
+alt m above MSL). Time is the log's boot clock (µs -> s): ``timestamp_sample`` (when the sensor
+sampled) where the topic has it, else ``timestamp`` (when it was published); the stream's
+``source`` names which, e.g. ``sensor_accel@timestamp_sample``; ``@timestamp+relative`` is
+sensor_combined's ``timestamp`` plus the sensor's ``*_timestamp_relative`` field. Samples whose time does not
+increase, or with a NaN/infinite value, are dropped and noted. The log's parameters (with the
+vehicle's own calibration, CAL_*) go to ``dataset.metadata["parameters"]``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calibgraph.dataset import Dataset, InputFile, Stream
+from calibgraph.errors import InputError
+
+FORMAT = "ulog"
+MAGIC = b"ULog\x01\x12\x35"
+TOPICS = (
+    "sensor_combined", "sensor_accel", "sensor_gyro", "sensor_mag", "vehicle_magnetometer",
+    "sensor_baro", "vehicle_air_data", "distance_sensor", "vehicle_gps_position", "sensor_gps",
+    "vehicle_attitude",
+)
+_RELATIVE_INVALID = 0x7FFFFFFF  # sensor_combined: *_timestamp_relative when that sensor has no data
+_HINT = "pass the .ulg the vehicle wrote to its SD card (log/<date>/<time>.ulg), complete"
+
+
+@dataclass
+class _Raw:
+    """One candidate stream: times in µs (int64) and values, before cleaning."""
+
+    sensor: str
+    instance: int
+    t_us: np.ndarray
+    values: np.ndarray
+    units: str
+    source: str
+    conversion: str = "none"
+
+
+def sniff(path: Path) -> bool:
+    """A ``.ulg`` file, or one starting with the ULog magic bytes ``ULog 01 12 35``."""
+    path = Path(path)
+    if not path.is_file():
+        return False
+    if path.suffix.lower() == ".ulg":
+        return True
+    try:
+        with open(path, "rb") as handle:
+            return handle.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False
+
+
+def _columns(data: dict[str, np.ndarray], names: list[str]) -> np.ndarray:
+    return np.column_stack([np.asarray(data[n], dtype=np.float64) for n in names])
+
+
+def _vector(data: dict[str, np.ndarray], *bases: str) -> tuple[str, np.ndarray] | None:
+    """The first of ``bases`` present as ``base[0..2]`` fields (or ``base`` + x, y, z), with its values."""
+    for base in bases:
+        names = [f"{base}[{i}]" for i in range(3)]
+        if all(n in data for n in names):
+            return base, _columns(data, names)
+    return None
+
+
+def _sample_time(data: dict[str, np.ndarray]) -> tuple[str, np.ndarray]:
+    field = "timestamp_sample" if "timestamp_sample" in data else "timestamp"
+    return field, data[field].astype(np.int64)
+
+
+def _xyz(name: str, instance: int, data: dict[str, np.ndarray], sensor: str, units: str) -> Iterator[_Raw]:
+    if all(k in data for k in ("x", "y", "z")):
+        field, t = _sample_time(data)
+        yield _Raw(sensor, instance, t, _columns(data, ["x", "y", "z"]), units, f"{name}@{field}")
+
+
+def _combined(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+    """sensor_combined: gyro at ``timestamp``, the others at ``timestamp`` + their relative offset."""
+    t = data["timestamp"].astype(np.int64)
+    gyro = _vector(data, "gyro_rad", "gyro_rad_s")
+    if gyro is not None:
+        yield _Raw("gyro", instance, t, gyro[1], "rad/s", f"{name}.{gyro[0]}@timestamp")
+
+    def shifted(field: str) -> tuple[np.ndarray, np.ndarray]:
+        if field not in data:
+            return t, np.ones(len(t), dtype=bool)
+        rel = data[field].astype(np.int64)
+        return t + rel, rel != _RELATIVE_INVALID
+
+    accel = _vector(data, "accelerometer_m_s2")
+    if accel is not None:
+        ta, ok = shifted("accelerometer_timestamp_relative")
+        yield _Raw("accel", instance, ta[ok], accel[1][ok], "m/s^2", f"{name}.accelerometer_m_s2@timestamp+relative")
+    mag = _vector(data, "magnetometer_ga")
+    if mag is not None:
+        tm, ok = shifted("magnetometer_timestamp_relative")
+        ok &= np.r_[True, tm[1:] != tm[:-1]]  # the topic repeats the last mag sample until a new one
+        yield _Raw("mag", instance, tm[ok], mag[1][ok], "gauss", f"{name}.magnetometer_ga@timestamp+relative")
+    if "baro_pres_mbar" in data:
+        tb, ok = shifted("baro_timestamp_relative")
+        cols = [np.asarray(data["baro_pres_mbar"], dtype=np.float64) * 100.0]
+        if "baro_temp_celcius" in data:
+            cols.append(np.asarray(data["baro_temp_celcius"], dtype=np.float64))
+        units = "Pa, degC" if len(cols) == 2 else "Pa"
+        yield _Raw("baro", instance, tb[ok], np.column_stack(cols)[ok], units,
+                   f"{name}.baro_pres_mbar@timestamp+relative", "mbar × 100 -> Pa")
+
+
+def _pressure_pa(p: np.ndarray) -> tuple[np.ndarray, str]:
+    """Pressure in Pa: values below 2000 can only be hPa (mbar), as older PX4 logged them."""
+    finite = p[np.isfinite(p)]
+    median = float(np.median(np.abs(finite))) if len(finite) else 0.0
+    if 0.0 < median < 2000.0:
+        return p * 100.0, f"hPa × 100 -> Pa (median {median:.6g} can only be hPa)"
+    return p, "none"
+
+
+def _baro(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+    pressure = next((f for f in ("baro_pressure_pa", "pressure") if f in data), None)
+    if pressure is None:
+        return
+    p, conversion = _pressure_pa(np.asarray(data[pressure], dtype=np.float64))
+    cols, units = [p], "Pa"
+    temp = next((f for f in ("baro_temp_celcius", "temperature", "ambient_temperature") if f in data), None)
+    if temp is not None:
+        cols.append(np.asarray(data[temp], dtype=np.float64))
+        units = "Pa, degC"
+    field, t = _sample_time(data)
+    yield _Raw("baro", instance, t, np.column_stack(cols), units, f"{name}.{pressure}@{field}", conversion)
+
+
+def _range(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+    if "current_distance" in data:
+        field, t = _sample_time(data)
+        yield _Raw("range", instance, t, _columns(data, ["current_distance"]), "m", f"{name}@{field}")
+
+
+def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+    if all(k in data for k in ("latitude_deg", "longitude_deg", "altitude_msl_m")):
+        values = _columns(data, ["latitude_deg", "longitude_deg", "altitude_msl_m"])
+        conversion = "none"
+    elif all(k in data for k in ("lat", "lon", "alt")):
+        values = _columns(data, ["lat", "lon", "alt"])
+        if np.issubdtype(data["lat"].dtype, np.integer):
+            values[:, :2] *= 1e-7
+            conversion = "lat, lon 1e-7 deg × 1e-7 -> deg"
+        else:
+            conversion = "lat, lon in deg"
+        if np.issubdtype(data["alt"].dtype, np.integer):
+            values[:, 2] *= 1e-3
+            conversion += "; alt mm × 1e-3 -> m"
+    else:
+        return
+    field, t = _sample_time(data)
+    if "fix_type" in data:
+        fixed = data["fix_type"] >= 2
+        t, values = t[fixed], values[fixed]
+    yield _Raw("gps", instance, t, values, "deg, deg, m", f"{name}@{field}", conversion)
+
+
+def _attitude(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+    names = [f"q[{i}]" for i in range(4)]
+    if not all(n in data for n in names):
+        return
+    w, x, y, z = _columns(data, names).T
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN/inf samples are dropped afterwards
+        roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    field, t = _sample_time(data)
+    yield _Raw("attitude", instance, t, np.column_stack([roll, pitch, yaw]), "rad", f"{name}@{field}",
+               "quaternion q[0..3] (w, x, y, z) -> roll, pitch, yaw (ZYX Euler)")
+
+
+def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+    if name == "sensor_combined":
+        yield from _combined(name, instance, data)
+    elif name == "sensor_accel":
+        yield from _xyz(name, instance, data, "accel", "m/s^2")
+    elif name == "sensor_gyro":
+        yield from _xyz(name, instance, data, "gyro", "rad/s")
+    elif name == "sensor_mag":
+        yield from _xyz(name, instance, data, "mag", "gauss")
+    elif name == "vehicle_magnetometer":
+        mag = _vector(data, "magnetometer_ga")
+        if mag is not None:
+            field, t = _sample_time(data)
+            yield _Raw("mag", instance, t, mag[1], "gauss", f"{name}@{field}")
+    elif name in ("sensor_baro", "vehicle_air_data"):
+        yield from _baro(name, instance, data)
+    elif name == "distance_sensor":
+        yield from _range(name, instance, data)
+    elif name in ("vehicle_gps_position", "sensor_gps"):
+        yield from _gps(name, instance, data)
+    elif name == "vehicle_attitude":
+        yield from _attitude(name, instance, data)
+
+
+def _clean(path: Path, raw: _Raw, notes: list[str]) -> Stream | None:
+    """Drop samples with a non-finite value or a time that does not increase; None if none is left."""
+    values = raw.values.reshape(len(raw.t_us), -1)
+    finite = np.isfinite(values).all(axis=1)
+    t = raw.t_us
+    keep = finite.copy()
+    if len(t) > 1:
+        later = np.ones(len(t), dtype=bool)
+        prior_max = np.maximum.accumulate(np.where(finite, t, np.iinfo(np.int64).min))
+        later[1:] = t[1:] > prior_max[:-1]
+        keep &= later
+    label = f"{raw.sensor}[{raw.instance}] from {raw.source}"
+    if (~finite).any():
+        notes.append(f"{path}: {label}: dropped {int((~finite).sum())} of {len(t)} samples with a NaN or infinite value")
+    back = int((finite & ~keep).sum())
+    if back:
+        notes.append(f"{path}: {label}: dropped {back} of {len(t)} samples whose time did not increase "
+                     "(repeats of one sample, or the clock went back)")
+    if not keep.any():
+        return None
+    return Stream(raw.sensor, raw.instance, t[keep].astype(np.float64) * 1e-6,
+                  np.ascontiguousarray(values[keep], dtype=np.float64), raw.units, raw.source, path, raw.conversion)
+
+
+class _GuardedFile:
+    """The file as pyulog reads it, kept from going round in circles on damaged data.
+
+    pyulog 1.x, meeting a corrupt header in the definitions section, seeks back ``2 + size`` bytes
+    to advance by one byte; after a short read at the end of the file that moves it backwards, to
+    the same place, for ever. Its byte-by-byte recovery elsewhere can also re-read one stretch many
+    times. So a backward seek that repeats one made from the end of the file, or that brings the
+    bytes read again past a budget (16 times the file), goes to the end of the file instead: pyulog
+    then finishes with what it has parsed. ``stopped_at`` says where that happened. ``read`` and
+    ``tell`` are the file's own (C) methods, so pyulog runs at its usual speed.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._handle = open(path, "rb")
+        self.read, self.tell, self.close = self._handle.read, self._handle.tell, self._handle.close
+        self.size = path.stat().st_size
+        self.stopped_at: int | None = None
+        self._reread_left = 16 * self.size + (32 << 20)
+        self._from_end: set[int] = set()
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        here = self._handle.tell()
+        target = offset if whence == 0 else here + offset if whence == 1 else self.size + offset
+        if target < here and self.stopped_at is None:
+            self._reread_left -= here - target
+            looping = here >= self.size and target in self._from_end
+            if here >= self.size:
+                self._from_end.add(target)
+            if looping or self._reread_left < 0:
+                self.stopped_at = target
+        if self.stopped_at is not None:
+            return self._handle.seek(0, io.SEEK_END)
+        return self._handle.seek(offset, whence)
+
+
+def _parse(path: Path) -> tuple[Any, int | None]:
+    """The pyulog.ULog of ``path`` and where pyulog had to stop (None: it read it all).
+
+    pyulog's printed warnings are kept out of our output.
+    """
+    import pyulog
+    from pyulog.core import ULogException
+
+    printed = io.StringIO()
+    try:
+        guarded = _GuardedFile(path)
+    except OSError as exc:
+        raise InputError(path, f"cannot be read ({exc.strerror or exc})", hint="check the file's permissions") from None
+    try:
+        with contextlib.redirect_stdout(printed):
+            return pyulog.ULog(guarded, list(TOPICS)), guarded.stopped_at
+    except ULogException as exc:
+        raise InputError(path, f"not a readable PX4 ULog ({exc})", hint=_HINT) from None
+    except MemoryError:
+        raise InputError(path, "is too large to read into memory", hint="free memory or read the log on a larger machine") from None
+    except Exception as exc:  # pyulog raises struct.error, ValueError, ... on damaged files
+        raise InputError(path, f"cannot be parsed as a PX4 ULog ({type(exc).__name__}: {exc})", hint=_HINT) from None
+    finally:
+        guarded.close()
+
+
+def read_ulog(path: Path) -> Dataset:
+    """Read the sensor streams of a PX4 ULog (see the module docstring for topics and units).
+
+    Raises InputError when the file is not a ULog, cannot be parsed, or holds none of the topics.
+    A damaged file is read as far as pyulog can recover it, and that is noted.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "no such file", hint="check the path of the .ulg")
+    ulog, stopped_at = _parse(path)
+    notes: list[str] = []
+    if stopped_at is not None:
+        notes.append(f"{path}: pyulog could not get past damaged data near byte {stopped_at}; the rest of the file "
+                     "was not read")
+    streams: list[Stream] = []
+    order = {name: i for i, name in enumerate(TOPICS)}
+    for data in sorted(ulog.data_list, key=lambda d: (order.get(d.name, len(order)), d.multi_id)):
+        try:
+            with np.errstate(all="ignore"):  # damaged values (NaN, inf) are dropped in _clean, and noted
+                raws = list(_candidates(data.name, int(data.multi_id), data.data))
+        except (KeyError, ValueError, TypeError) as exc:
+            notes.append(f"{path}: topic {data.name}[{data.multi_id}] has an unexpected layout ({exc}); skipped")
+            continue
+        for raw in raws:
+            stream = _clean(path, raw, notes)
+            if stream is not None:
+                streams.append(stream)
+    sensors = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 5, "attitude": 6}
+    streams.sort(key=lambda s: (sensors.get(s.sensor, 99), s.instance))  # stable: topic order kept
+
+    if ulog.file_corruption:
+        notes.append(f"{path}: the file is damaged in places; pyulog skipped what it could not parse")
+    dropouts = list(ulog.dropouts)
+    if dropouts:
+        total_ms = sum(int(d.duration) for d in dropouts)
+        notes.append(f"{path}: the logger dropped data {len(dropouts)} time(s), {total_ms} ms in all "
+                     "(SD card too slow or too many topics)")
+    if not streams:
+        if ulog.file_corruption or stopped_at is not None:
+            raise InputError(path, "is damaged: pyulog recovered no sensor data from it", hint=_HINT)
+        found = ", ".join(sorted({f"{d.name}[{d.multi_id}]" for d in ulog.data_list})) or "none of them"
+        raise InputError(path, f"holds no sensor data (looked for {', '.join(TOPICS)}; found {found})",
+                         hint="log the sensor topics (SDLOG_PROFILE: default or high rate / sensor comparison)")
+    dataset = Dataset(streams=streams, inputs=[InputFile.of(path, FORMAT)], notes=notes)
+    meta = dataset.__dict__.setdefault("metadata", {})  # until Dataset has a ``metadata`` field
+    meta.update({
+        "format": FORMAT,
+        "dropped": len(dropouts),
+        "parameters": dict(ulog.initial_parameters),
+        "changed_parameters": [(int(t) * 1e-6, k, v) for t, k, v in ulog.changed_parameters],
+        "info": {k: v for k, v in ulog.msg_info_dict.items() if isinstance(v, (str, int, float))},
+    })
+    return dataset
+
+
+def read(path: Path, options: Any = None) -> Dataset:
+    return read_ulog(Path(path))

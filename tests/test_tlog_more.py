@@ -1,0 +1,127 @@
+"""MAVLink telemetry logs beyond the IMU: barometer, range finder, GPS, position, attitude, lost packets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibgraph.errors import InputError
+from calibgraph.readers.mavlink_writer import new_mav, write_tlog
+from calibgraph.readers.tlog import read_tlog
+
+START = 1.7e9
+
+
+def _log(path: Path, make, n: int = 50, rate: float = 10.0, mav=None) -> Path:
+    """A tlog of ``make(mav, i, t_ms)`` messages (one or a list per step)."""
+    mav = mav or new_mav()
+    records = []
+    for i in range(n):
+        t_ms = 1000 + int(i * 1000 / rate)
+        made = make(mav, i, t_ms)
+        for msg in made if isinstance(made, list) else [made]:
+            records.append((START + t_ms / 1000, msg))
+    write_tlog(path, records, mav=mav)
+    return path
+
+
+@pytest.mark.parametrize(("message", "instance"), [("scaled_pressure", 0), ("scaled_pressure2", 1), ("scaled_pressure3", 2)])
+def test_scaled_pressure(tmp_path: Path, message: str, instance: int) -> None:
+    path = _log(tmp_path / "baro.tlog", lambda mav, i, t: getattr(mav, f"{message}_encode")(t, 1013.25 + i * 0.01, 0.0, 2537))
+    ds = read_tlog(path)
+    baro = ds.get("baro", instance)
+    assert baro.count == 50 and baro.units == "Pa, degC" and baro.source == message.upper()
+    np.testing.assert_allclose(baro.values[:, 0], (np.float32(1013.25 + np.arange(50) * 0.01)).astype(float) * 100.0)
+    np.testing.assert_allclose(baro.values[:, 1], 25.37)
+    assert baro.rate_hz == pytest.approx(10.0) and "hPa × 100 -> Pa" in baro.conversion
+    assert ds.notes == [] and ds.metadata["dropped"] == 0
+
+
+def test_distance_sensor_per_id(tmp_path: Path) -> None:
+    def make(mav, i, t):
+        down = mav.distance_sensor_encode(t, 5, 4000, 65535 if i == 7 else 357 + i, 0, 0, 25, 0)
+        front = mav.distance_sensor_encode(t, 20, 1200, 1000, 1, 3, 0, 0)
+        return [down, front]
+
+    ds = read_tlog(_log(tmp_path / "range.tlog", make))
+    down, front = ds.get("range", 0), ds.get("range", 3)
+    assert down.count == 49 and front.count == 50 and down.units == "m"
+    assert down.values[0, 0] == pytest.approx(3.57) and front.values[0, 0] == pytest.approx(10.0)
+    assert any("range[0]" in n and "dropped 1 samples with current_distance unknown" in n for n in ds.notes)
+
+
+def test_gps_raw_and_gps2(tmp_path: Path) -> None:
+    lat, lon = -353632621, 1491652374
+
+    def make(mav, i, t):
+        fix = 1 if i < 3 else 3
+        return [mav.gps_raw_int_encode(t * 1000, fix, lat + i, lon - i, 584_120, 90, 120, 0, 0, 12),
+                mav.gps2_raw_encode(t * 1000, 3, lat, lon, 590_000, 90, 120, 0, 0, 10, 0, 0)]
+
+    ds = read_tlog(_log(tmp_path / "gps.tlog", make))
+    gps, gps2 = ds.get("gps", 0), ds.get("gps", 1)
+    assert gps.count == 47 and gps2.count == 50  # no fix for the first three
+    np.testing.assert_allclose(gps.values[0], [(lat + 3) * 1e-7, (lon - 3) * 1e-7, 584.12], rtol=0, atol=1e-9)
+    assert gps.units == "deg, deg, m" and gps2.source == "GPS2_RAW"
+    assert gps.t[0] == pytest.approx(1.3)  # time_usec
+    assert any("gps[0]" in n and "dropped 3 samples without a fix" in n for n in ds.notes)
+
+
+def test_global_position_and_attitude(tmp_path: Path) -> None:
+    def make(mav, i, t):
+        return [mav.global_position_int_encode(t, 473565765, 85189121, 428_924, 5_000, 0, 0, 0, 0),
+                mav.attitude_encode(t, 0.1, -0.2, 3.0 - i * 0.01, 0, 0, 0)]
+
+    ds = read_tlog(_log(tmp_path / "pos.tlog", make))
+    pos = ds.get("position")
+    assert pos.values[0] == pytest.approx([47.3565765, 8.5189121, 428.924]) and "fused estimate" in pos.conversion
+    with pytest.raises(InputError, match="no gps data"):
+        ds.get("gps")  # the estimate is not a receiver's fix
+    att = ds.get("attitude")
+    assert att.units == "rad" and att.count == 50
+    np.testing.assert_allclose(att.values[1], np.float32([0.1, -0.2, 2.99]).astype(float))
+
+
+def test_systems_kept_apart(tmp_path: Path) -> None:
+    mavs = {1: new_mav(1, 1), 2: new_mav(2, 1)}
+    records = []
+    for i in range(30):
+        for sysid, mav in mavs.items():
+            msg = mav.scaled_pressure_encode(1000 + 100 * i, 1000.0 + sysid, 0.0, 2000)
+            records.append((START + i * 0.1, msg.pack(mav)))
+            mav.seq = (mav.seq + 1) % 256
+    path = tmp_path / "two.tlog"
+    write_tlog(path, records)
+    ds = read_tlog(path)
+    baros = sorted((s for s in ds.streams if s.sensor == "baro"), key=lambda s: s.source)
+    assert [s.source for s in baros] == ["SCALED_PRESSURE[sys 1 comp 1]", "SCALED_PRESSURE[sys 2 comp 1]"]
+    assert baros[1].values[0, 0] - baros[0].values[0, 0] == pytest.approx(100.0)
+    assert ds.metadata["dropped"] == 0
+
+
+def test_lost_packets_counted(tmp_path: Path) -> None:
+    mav = new_mav()
+    msgs = [mav.attitude_encode(1000 + 10 * i, 0, 0, 0, 0, 0, 0) for i in range(300)]
+    packed = []
+    for msg in msgs:
+        packed.append(msg.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+    kept = [p for i, p in enumerate(packed) if i not in (10, 11, 12, 200)]  # 4 packets lost, sequence wraps at 256
+    path = tmp_path / "lossy.tlog"
+    write_tlog(path, [(START + i * 0.01, p) for i, p in enumerate(kept)])
+    ds = read_tlog(path)
+    assert ds.get("attitude").count == 296
+    assert ds.metadata["dropped"] == 4
+    assert any("4 packet(s) missing from the MAVLink sequence numbers" in n for n in ds.notes)
+
+
+def test_only_heartbeats_names_every_message(tmp_path: Path) -> None:
+    path = _log(tmp_path / "hb.tlog", lambda mav, i, t: mav.heartbeat_encode(2, 3, 0, 0, 4), n=5)
+    with pytest.raises(InputError) as err:
+        read_tlog(path)
+    text = str(err.value)
+    assert "no IMU message (HIGHRES_IMU" in text and "no other sensor message (SCALED_PRESSURE" in text
+    assert "DISTANCE_SENSOR" in text
+    assert "HEARTBEAT×5" in text
