@@ -69,6 +69,7 @@ def _format_to_struct() -> dict:
 
 from calibgraph.dataset import Dataset, InputFile, Stream
 from calibgraph.errors import InputError
+from calibgraph.progress import Progress
 
 FORMAT = "dataflash"
 HEAD = b"\xa3\x95"
@@ -156,18 +157,20 @@ class _Index:
     truncated_bytes: int = 0
 
 
-def _index(data: Any) -> _Index:
+def _index(data: Any, label: str = "DataFlash log") -> _Index:
     """One pass over the records. ``data`` supports len, indexing, slicing and ``find`` (bytes, mmap)."""
     index = _Index()
     current: dict[int, _Format] = {FMT_TYPE: _fmt()}
     n = len(data)
     pos = 0
+    progress = Progress(f"reading {label}", n)
     lost_at: int | None = None  # start of the junk being skipped, while out of sync
 
     def sound(end: int) -> bool:
         return end + 3 > n or data[end] == 0xA3 and data[end + 1] == 0x95 or data[end : end + 3] in _PADDING
 
     while pos + 3 <= n:
+        progress.update(pos)
         fmt = current.get(data[pos + 2]) if data[pos] == 0xA3 and data[pos + 1] == 0x95 else None
         if fmt is not None:
             end = pos + fmt.length
@@ -522,7 +525,7 @@ def _parameters(data: Any, fmt: _Format | None) -> tuple[dict[str, float], int]:
 
 
 def _read(path: Path, data: Any) -> Dataset:
-    index = _index(data)
+    index = _index(data, path.name)
     # The last definition of each name wins (a log redefines a type only after a firmware change).
     by_name: dict[str, _Format] = {}
     for fmt in index.formats:

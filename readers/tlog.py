@@ -55,6 +55,7 @@ mavlink: Any = _LazyDialect()
 
 from calibgraph.dataset import Dataset, InputFile, Stream
 from calibgraph.errors import InputError
+from calibgraph.progress import Progress
 
 _MAGIC_V1, _MAGIC_V2 = 0xFE, 0xFD
 _MAGIC = re.compile(b"[\xfd\xfe]")
@@ -231,11 +232,13 @@ class _Framer:
         return None
 
 
-def _scan(data: bytes) -> _Scan:
+def _scan(data: bytes, label: str = "tlog") -> _Scan:
     scan, framer = _Scan(), _Framer(data)
     names: dict[int, str] = {}
     pos = 0
+    progress = Progress(f"reading {label}", len(data))
     while pos + _MIN_RECORD <= len(data):
+        progress.update(pos)
         cut = False
         try:
             found = framer.packet_at(pos)
@@ -412,7 +415,7 @@ def read_tlog(path: Path) -> Dataset:
     if not data:
         raise InputError(path, "file is empty", hint="the ground station saved nothing; " + _HINT)
     try:
-        scan = _scan(data)
+        scan = _scan(data, path.name)
     except Exception as exc:  # a corrupt file must end in an InputError, never a traceback
         raise InputError(path, f"cannot be parsed as a MAVLink telemetry log ({exc})", hint=_HINT) from exc
 

@@ -125,3 +125,19 @@ def test_only_heartbeats_names_every_message(tmp_path: Path) -> None:
     assert "no IMU message (HIGHRES_IMU" in text and "no other sensor message (SCALED_PRESSURE" in text
     assert "DISTANCE_SENSOR" in text
     assert "HEARTBEAT×5" in text
+
+
+def test_long_reads_report_progress(caplog):
+    """Reading a large log logs its progress (here forced by a low threshold)."""
+    import logging
+
+    from calibgraph.progress import Progress
+
+    with caplog.at_level(logging.INFO, logger="calibgraph.progress"):
+        p = Progress("reading big.tlog", 1000, min_total=100)
+        for done in range(0, 1001, 50):
+            p.update(done)
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 10 and lines[0].startswith("reading big.tlog:  10%") and "100%" in lines[-1]
+    quiet = Progress("small", 1000)  # under the default threshold: silent
+    assert not quiet.enabled
