@@ -47,6 +47,13 @@ def check_gravity(value: Any) -> Any:
     return value
 
 
+def auto_or_positive(value: Any, unit: str) -> Any:
+    """For ``noise_sigma``-like keys: the word auto, or a number > 0 in ``unit``."""
+    if value != "auto" and not value > 0:
+        raise ValueError(f"must be 'auto' or a number > 0 ({unit})")
+    return value
+
+
 class RobustConfig(Strict):
     kernel: Literal["none", "huber", "cauchy", "tukey", "geman_mcclure"] = "none"
     k: float = Field(1.345, gt=0, description="threshold in units of the residual's sigma")

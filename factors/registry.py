@@ -51,6 +51,14 @@ class Binding:
     scale: np.ndarray | None = None  # None: ones
     offset: np.ndarray | None = None  # None: zeros
 
+    @classmethod
+    def free_part(cls, key: int, names, value, mask, scale=None, offset=None) -> "Binding":
+        """The binding of a variable that holds the ``mask``-selected components of a full
+        parameter vector (``names``, ``value``, and the physical map ``scale``, ``offset``)."""
+        mask = np.asarray(mask, bool)
+        pick = lambda a: None if a is None else np.asarray(a, float)[mask]  # noqa: E731
+        return cls(key, tuple(np.array(names)[mask]), np.asarray(value, float)[mask], pick(scale), pick(offset))
+
     def affine(self) -> tuple[np.ndarray, np.ndarray]:
         n = len(self.names)
         scale = np.ones(n) if self.scale is None else np.asarray(self.scale, float)

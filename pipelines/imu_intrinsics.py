@@ -13,7 +13,9 @@ from typing import Literal, Union
 import numpy as np
 from pydantic import Field, field_validator
 
-from calibgraph.config import FactorEntry, GravityLocation, RobustConfig, SolverConfig, Strict, check_gravity, gravity_value
+from calibgraph.config import (
+    FactorEntry, GravityLocation, RobustConfig, SolverConfig, Strict, auto_or_positive, check_gravity, gravity_value,
+)
 from calibgraph.pipelines.base import Context, Pipeline, ReportSection
 from calibgraph.pipelines.stages import accel_calibration, gyro_calibration, imu_joint
 from calibgraph.pipelines.stages.results import text_table, triad_yaml, write_calibration
@@ -59,12 +61,7 @@ class AccelerometerConfig(Strict):
     free: list[Literal["T", "K", "b"]] = Field(default_factory=lambda: ["T", "K", "b"])
     factors: list[FactorEntry] = Field(default_factory=list)
 
-    @field_validator("noise_sigma")
-    @classmethod
-    def _sigma(cls, value):
-        if value != "auto" and not value > 0:
-            raise ValueError("noise_sigma must be 'auto' or a number > 0 (m/s^2 per sample)")
-        return value
+    _sigma = field_validator("noise_sigma")(classmethod(lambda cls, v: auto_or_positive(v, "m/s^2 per sample")))
 
 
 class GyroscopeConfig(Strict):
@@ -75,12 +72,7 @@ class GyroscopeConfig(Strict):
     min_pairs: int = Field(8, ge=1)
     factors: list[FactorEntry] = Field(default_factory=list)
 
-    @field_validator("noise_sigma")
-    @classmethod
-    def _sigma(cls, value):
-        if value != "auto" and not value > 0:
-            raise ValueError("noise_sigma must be 'auto' or a number > 0 (rad/s per sample)")
-        return value
+    _sigma = field_validator("noise_sigma")(classmethod(lambda cls, v: auto_or_positive(v, "rad/s per sample")))
 
 
 class JointConfig(Strict):

@@ -19,12 +19,11 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 import calibgraph
-from calibgraph.config import FactorEntry, RobustConfig, SolverConfig, Strict, dump
+from calibgraph.config import FactorEntry, RobustConfig, SolverConfig, Strict, auto_or_positive
 from calibgraph.errors import CalibgraphError, ObservabilityError
 from calibgraph.exports import (
     GAUSS_PER, ExportError, ardupilot_params, mag_export, px4_params, write_ardupilot, write_px4,
 )
-from calibgraph.output import dump_yaml
 from calibgraph.pipelines.base import Context, Pipeline
 from calibgraph.pipelines.imu_intrinsics import InputConfig, ReportConfig, StaticConfig
 from calibgraph.pipelines.stages.results import mat as _mat, text_table as _table, triad_yaml as _triad_yaml, vec as _vec, write_calibration
@@ -77,12 +76,7 @@ class MagnetometerConfig(Strict):
     free: list[Literal["T", "K", "b"]] = Field(default_factory=lambda: ["T", "K", "b"])
     factors: list[FactorEntry] = Field(default_factory=list)
 
-    @field_validator("noise_sigma")
-    @classmethod
-    def _sigma(cls, value):
-        if value != "auto" and not value > 0:
-            raise ValueError("noise_sigma must be 'auto' or a number > 0 (field-norm units per sample)")
-        return value
+    _sigma = field_validator("noise_sigma")(classmethod(lambda cls, v: auto_or_positive(v, "field-norm units per sample")))
 
 
 class CoverageConfig(Strict):

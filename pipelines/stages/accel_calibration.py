@@ -175,7 +175,7 @@ def _solve(rows: np.ndarray, sigma: np.ndarray, g: float, cfg: Any, solver: Any,
     if cfg.factor == TriadNormFactor.name:
         factor = TriadNormFactor(key, rows, g, sigma, model=MODEL, free=mask, fixed=fixed, kernel=kernel)
     else:  # a plugin's norm factor, built from the same parameters
-        binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask])
+        binding = Binding.free_part(key, MODEL.names, fixed, mask)
         factor = get_factor(cfg.factor).from_config(
             {"intrinsics": binding},
             {"samples": rows, "norm": g, "sigma": sigma, "structure": MODEL.structure,
@@ -183,8 +183,7 @@ def _solve(rows: np.ndarray, sigma: np.ndarray, g: float, cfg: Any, solver: Any,
         )
     graph = gtsam.NonlinearFactorGraph()
     graph.add(factor.gtsam_factor())
-    scale, offset = prescale.affine()
-    binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask], scale[mask], offset[mask])
+    binding = Binding.free_part(key, MODEL.names, fixed, mask, *prescale.affine())
     for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "accelerometer"):
         graph.add(extra)
     values = gtsam.Values()

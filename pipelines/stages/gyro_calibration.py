@@ -258,8 +258,7 @@ def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static,
         means = np.array([rate[a:b].mean(axis=0) for a, b in zip(gs[valid], ge[valid])])
         zero = ZeroRateFactor(key, means, noise / np.sqrt(ge[valid] - gs[valid]), model=MODEL, free=mask, fixed=fixed)
         graph.add(zero.gtsam_factor())
-    scale, offset = prescale.affine()
-    binding = Binding(key, tuple(np.array(MODEL.names)[mask]), fixed[mask], scale[mask], offset[mask])
+    binding = Binding.free_part(key, MODEL.names, fixed, mask, *prescale.affine())
     for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "gyroscope"):
         graph.add(extra)
     values = gtsam.Values()

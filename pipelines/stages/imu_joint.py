@@ -68,8 +68,7 @@ def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroRes
     bindings = {}
     for name, key, model, mask, prescale in ((acc.VARIABLE, ka, acc.MODEL, am, accel_result.prescale),
                                              (gyr.VARIABLE, kg, gyr.MODEL, gm, gyro_result.prescale)):
-        scale, offset = prescale.affine()
-        bindings[name] = Binding(key, tuple(np.array(model.names)[mask]), model.identity()[mask], scale[mask], offset[mask])
+        bindings[name] = Binding.free_part(key, model.names, model.identity(), mask, *prescale.affine())
     for section, entries, first in (("accelerometer", extra[0], acc.VARIABLE), ("gyroscope", extra[1], gyr.VARIABLE)):
         ordered = {first: bindings[first], **bindings}
         for factor in acc.extra_factors(entries, ordered, section):

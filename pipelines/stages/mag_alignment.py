@@ -310,8 +310,7 @@ def align(mag: MagResult, mag_stream: Stream, accel: Stream, *, cfg: Any, mag_cf
         dip = DipFactor(mk, rk if R is not None else None, dk, poses.means, poses.a, dip_sigma, model=model,
                         free=mask, fixed=fixed, kernel=kernel)
         graph.add(dip.gtsam_factor())
-        scale, offset = mag.prescale.affine(model.m)
-        binding = Binding(mk, tuple(np.array(model.names)[mask]), fixed[mask], scale[mask], offset[mask])
+        binding = Binding.free_part(mk, model.names, fixed, mask, *mag.prescale.affine(model.m))
         for extra in extra_factors(mag_cfg.factors, {VARIABLE: binding}, "magnetometer"):
             graph.add(extra)
         values = gtsam.Values()

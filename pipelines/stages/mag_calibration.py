@@ -47,7 +47,7 @@ from calibgraph.pipelines.stages.accel_calibration import (
 )
 from calibgraph.solver import levenberg_marquardt
 from calibgraph.sphere import Coverage, coverage, missing_text
-from calibgraph.triad import TriadModel
+from calibgraph.triad import CalibratedTriad, TriadModel
 
 log = logging.getLogger(__name__)
 
@@ -185,7 +185,7 @@ def theta_from_matrix(model: TriadModel, A: np.ndarray, b: np.ndarray) -> np.nda
 
 
 @dataclass
-class MagResult:
+class MagResult(CalibratedTriad):
     theta: np.ndarray  # physical [p (m), K_x, K_y, K_z, b_x, b_y, b_z]
     cov: np.ndarray
     model: TriadModel
@@ -214,28 +214,6 @@ class MagResult:
     index: np.ndarray  # the stream samples the rows are (non-finite ones dropped)
     notes: list[str] = field(default_factory=list)
     estimation: str = "magnetometer alone"
-
-    @property
-    def T(self) -> np.ndarray:
-        return self.model.T(self.theta)
-
-    @property
-    def K(self) -> np.ndarray:
-        return self.model.K(self.theta)
-
-    @property
-    def b(self) -> np.ndarray:
-        return self.model.b(self.theta)
-
-    @property
-    def sigma(self) -> np.ndarray:
-        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
-
-    def sigma_T(self) -> np.ndarray:
-        return self.model.sigma_T(self.sigma[: self.model.m])
-
-    def apply(self, raw: np.ndarray) -> np.ndarray:
-        return self.model.apply(self.theta, raw)
 
     def norm_error(self, raw: np.ndarray) -> np.ndarray:
         return self.field_norm - np.linalg.norm(self.apply(raw), axis=1)
@@ -334,8 +312,7 @@ def _solve(rows, sigma, norm, model, mask, theta0, kernel, cfg, solver, prescale
     factor = TriadNormFactor(key, rows, norm, sigma, model=model, free=mask, fixed=fixed, kernel=kernel)
     graph = gtsam.NonlinearFactorGraph()
     graph.add(factor.gtsam_factor())
-    scale, offset = prescale.affine(model.m)
-    binding = Binding(key, tuple(np.array(model.names)[mask]), fixed[mask], scale[mask], offset[mask])
+    binding = Binding.free_part(key, model.names, fixed, mask, *prescale.affine(model.m))
     for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "magnetometer"):
         graph.add(extra)
     values = gtsam.Values()
