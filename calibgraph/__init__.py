@@ -9,11 +9,6 @@ Folders of the source tree and the modules they become:
 - ``cpp/``       -> ``calibgraph._core``      the C++ kernels
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("calibgraph")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
+__version__ = "0.1.0"  # the one place the version is written (pyproject.toml reads it from here)
 
 __all__ = ["__version__"]

@@ -33,6 +33,7 @@ import struct
 from array import array
 from collections import Counter
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -128,7 +129,10 @@ _OTHERS: dict[str, _Other] = {
                                   "deg, deg, m", "lat, lon 1e-7 deg × 1e-7 -> deg; alt mm × 1e-3 -> m (fused estimate)"),
     "ATTITUDE": _Other("attitude", 0, "time_boot_ms", 1e-3, ("roll", "pitch", "yaw"), (1.0, 1.0, 1.0), "rad", "none"),
 }
-_DECODE_IDS = _IMU_IDS | frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in _OTHERS)
+@lru_cache(maxsize=1)
+def _decode_ids() -> frozenset:
+    """Ids of the messages decoded (the rest are only checked and counted): needs the dialect."""
+    return _IMU_IDS | frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in _OTHERS)
 _FIELDS = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag")
 
 # Key of one message stream: (message type, instance, system id, component id).
@@ -237,6 +241,7 @@ def _scan(data: bytes, label: str = "tlog") -> _Scan:
     names: dict[int, str] = {}
     pos = 0
     progress = Progress(f"reading {label}", len(data))
+    decode_ids = _decode_ids()
     while pos + _MIN_RECORD <= len(data):
         progress.update(pos)
         cut = False
@@ -247,7 +252,7 @@ def _scan(data: bytes, label: str = "tlog") -> _Scan:
         msg: Any = None
         if found is not None:
             end, msgid = found
-            if msgid in _DECODE_IDS:
+            if msgid in decode_ids:
                 msg = framer.decode(pos, end)
             elif framer.crc_ok(pos, end, msgid):
                 msg = True
