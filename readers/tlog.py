@@ -28,6 +28,7 @@ Packets lost on the link show as gaps in each sender's MAVLink sequence number; 
 
 from __future__ import annotations
 
+import mmap
 import re
 import struct
 from array import array
@@ -414,22 +415,25 @@ def read_tlog(path: Path) -> Dataset:
     if path.is_dir():
         raise InputError(path, "is a directory, not a telemetry log", hint="pass the .tlog file inside it")
     try:
-        data = path.read_bytes()
+        size = path.stat().st_size
+        if not size:
+            raise InputError(path, "file is empty", hint="the ground station saved nothing; " + _HINT)
+        # Memory-mapped: pages are read as the scan passes and the OS may drop them again, so a
+        # large log costs the arrays of its streams, not its size.
+        with open(path, "rb") as handle, mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            try:
+                scan = _scan(data, path.name)
+            except Exception as exc:  # a corrupt file must end in an InputError, never a traceback
+                raise InputError(path, f"cannot be parsed as a MAVLink telemetry log ({exc})", hint=_HINT) from exc
     except OSError as exc:
         raise InputError(path, f"cannot be read ({exc.strerror or exc})", hint="check the file's permissions") from exc
-    if not data:
-        raise InputError(path, "file is empty", hint="the ground station saved nothing; " + _HINT)
-    try:
-        scan = _scan(data, path.name)
-    except Exception as exc:  # a corrupt file must end in an InputError, never a traceback
-        raise InputError(path, f"cannot be parsed as a MAVLink telemetry log ({exc})", hint=_HINT) from exc
 
     if not scan.times and not any(scan.other_times.values()):
         looked = f"{', '.join(_KINDS)}) and no other sensor message ({', '.join(_OTHERS)}"
         if not scan.found:
             raise InputError(
                 path,
-                f"not a MAVLink telemetry log: no valid record (8-byte µs timestamp + MAVLink packet) in {len(data)} bytes",
+                f"not a MAVLink telemetry log: no valid record (8-byte µs timestamp + MAVLink packet) in {size} bytes",
                 hint="pass a .tlog saved by a ground station (Mission Planner, QGroundControl, MAVProxy)",
             )
         raise InputError(path, f"no IMU message ({looked}); found {_found_text(scan.found)}", hint=_HINT)
