@@ -101,6 +101,15 @@ class StaticDetector:
                 "that of a typical window in them)",
                 field="static.init_duration", hint="set static.init_duration to the still period at the start of the recording",
             )
+        quiet = float(np.percentile(statistic, 5))
+        if np.median(inner) > 10.0 * quiet:
+            # moving all through the "still" period: its windows are as busy as its whole
+            raise InputError(
+                stream.path,
+                f"the first {init_duration:g} s are not still (their windows vary {np.median(inner) / quiet:.0f}x more "
+                "than the quietest stretches of the recording)",
+                field="static.init_duration", hint="set static.init_duration to the still period at the start of the recording",
+            )
         return cls(t, statistic, base, init_end, half)
 
     def intervals(self, multiplier: float, min_duration: float) -> StaticIntervals:
