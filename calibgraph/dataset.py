@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -17,19 +18,25 @@ from calibgraph.errors import InputError
 
 @dataclass(frozen=True)
 class InputFile:
-    """A file that was read, with its content hash, so results say exactly what they came from."""
+    """A file that was read, with its content hash, so results say exactly what they came from.
+
+    The hash is computed when first asked for (``calibgraph run`` asks right after reading;
+    ``calibgraph inspect`` never does)."""
 
     path: Path
-    sha256: str
     format: str
 
     @classmethod
     def of(cls, path: Path, fmt: str) -> "InputFile":
+        return cls(Path(path), fmt)
+
+    @cached_property
+    def sha256(self) -> str:
         digest = hashlib.sha256()
-        with open(path, "rb") as handle:
+        with open(self.path, "rb") as handle:
             for chunk in iter(lambda: handle.read(1 << 20), b""):
                 digest.update(chunk)
-        return cls(Path(path), digest.hexdigest(), fmt)
+        return digest.hexdigest()
 
 
 @dataclass(frozen=True)

@@ -60,6 +60,8 @@ def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str]) -> 
             log.info("read %s[%d] from %s: %d samples at %.1f Hz (%s)", stream.sensor, stream.instance,
                      stream.source, stream.count, stream.rate_hz, stream.units)
         dataset.extend(part)
+    for f in dataset.inputs:
+        f.sha256  # noqa: B018  hash what was read now, before the pipeline runs
     return dataset
 
 
