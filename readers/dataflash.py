@@ -67,8 +67,9 @@ def _format_to_struct() -> dict:
 
     return FORMAT_TO_STRUCT
 
-from calibgraph.dataset import Dataset, InputFile, Stream
+from calibgraph.dataset import Dataset, InputFile
 from calibgraph.errors import InputError
+from calibgraph.readers.raw import RawStream, clean
 from calibgraph.progress import Progress
 
 FORMAT = "dataflash"
@@ -297,24 +298,12 @@ def _base(name: str) -> str:
 # --- streams -------------------------------------------------------------------------------------
 
 
-@dataclass
-class _Raw:
-    sensor: str
-    instance: int
-    t_us: np.ndarray
-    values: np.ndarray
-    units: str
-    source: str
-    conversion: str = "none"
-    ordered: bool = True  # False: rows may share a time (raw GNSS epochs); keep them all
-
-
 def _triplet(rec: np.ndarray, fmt: _Format, names: tuple[str, str, str], units: _Units) -> np.ndarray:
     return np.column_stack([_column(rec, fmt, n, units)[0] for n in names])
 
 
-def _imu_like(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
-    out: list[_Raw] = []
+def _imu_like(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
+    out: list[RawStream] = []
     time_field, t = _time(rec, fmt)
     if "SampleUS" in fmt.columns:
         sample = rec["SampleUS"].astype(np.int64)
@@ -324,24 +313,24 @@ def _imu_like(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
     for instance, rows in _instances(rec, fmt):
         for sensor, names, unit in parts:
             if all(n in fmt.columns for n in names):
-                out.append(_Raw(sensor, instance, t[rows], _triplet(rec[rows], fmt, names, units), unit,
+                out.append(RawStream(sensor, instance, t[rows], _triplet(rec[rows], fmt, names, units), unit,
                                 f"{fmt.name}@{time_field}"))
     return out
 
 
-def _mag(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+def _mag(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
     time_field, t = _time(rec, fmt)
     out = []
     for instance, rows in _instances(rec, fmt):
         cols = [_column(rec[rows], fmt, n, units, int_default=1e-3) for n in ("MagX", "MagY", "MagZ")]
         factor = cols[0][1]
         conversion = "none" if factor == 1.0 else f"milligauss × {factor:g} -> gauss"
-        out.append(_Raw("mag", instance, t[rows], np.column_stack([c[0] for c in cols]), "gauss",
+        out.append(RawStream("mag", instance, t[rows], np.column_stack([c[0] for c in cols]), "gauss",
                         f"{fmt.name}@{time_field}", conversion))
     return out
 
 
-def _baro(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+def _baro(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
     time_field, t = _time(rec, fmt)
     out = []
     for instance, rows in _instances(rec, fmt):
@@ -357,11 +346,11 @@ def _baro(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
             unit = "Pa, degC"
             if factor != 1.0:
                 conversion = ("" if conversion == "none" else conversion + "; ") + f"Temp × {factor:g} -> degC"
-        out.append(_Raw("baro", instance, t[rows], np.column_stack(cols), unit, f"{fmt.name}@{time_field}", conversion))
+        out.append(RawStream("baro", instance, t[rows], np.column_stack(cols), unit, f"{fmt.name}@{time_field}", conversion))
     return out
 
 
-def _gps(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+def _gps(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
     time_field, t = _time(rec, fmt)
     lat, f_lat = _column(rec, fmt, "Lat", units, int_default=1e-7)
     lng, _ = _column(rec, fmt, "Lng", units, int_default=1e-7)
@@ -369,30 +358,30 @@ def _gps(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
     values = np.column_stack([lat, lng, alt])
     conversion = f"Lat, Lng × {f_lat:g} -> deg; Alt × {f_alt:g} -> m"
     fixed = rec["Status"].astype(np.int64) >= 2 if "Status" in fmt.columns else np.ones(len(rec), dtype=bool)
-    return [_Raw("gps", instance, t[rows & fixed], values[rows & fixed], "deg, deg, m", f"{fmt.name}@{time_field}",
+    return [RawStream("gps", instance, t[rows & fixed], values[rows & fixed], "deg, deg, m", f"{fmt.name}@{time_field}",
                  conversion) for instance, rows in _instances(rec, fmt)]
 
 
-def _range(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+def _range(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
     time_field, t = _time(rec, fmt)
     out = []
     if "Dist" in fmt.columns:
         dist, factor = _column(rec, fmt, "Dist", units, int_default=1e-2)
         for instance, rows in _instances(rec, fmt):
-            out.append(_Raw("range", instance, t[rows], dist[rows, None], "m", f"{fmt.name}@{time_field}",
+            out.append(RawStream("range", instance, t[rows], dist[rows, None], "m", f"{fmt.name}@{time_field}",
                             "none" if factor == 1.0 else f"Dist × {factor:g} -> m"))
     for instance, name in ((0, "Dist1"), (1, "Dist2")):  # old logs: two range finders in one message
         if name in fmt.columns:
             dist, factor = _column(rec, fmt, name, units, int_default=1e-2)
-            out.append(_Raw("range", instance, t, dist[:, None], "m", f"{fmt.name}.{name}@{time_field}",
+            out.append(RawStream("range", instance, t, dist[:, None], "m", f"{fmt.name}.{name}@{time_field}",
                             "none" if factor == 1.0 else f"{name} × {factor:g} -> m"))
     return out
 
 
-def _attitude(rec: np.ndarray, fmt: _Format, units: _Units) -> list[_Raw]:
+def _attitude(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
     time_field, t = _time(rec, fmt)
     values = np.radians(_triplet(rec, fmt, ("Roll", "Pitch", "Yaw"), units))
-    return [_Raw("attitude", 0, t, values, "rad", f"{fmt.name}@{time_field}", "Roll, Pitch, Yaw deg -> rad")]
+    return [RawStream("attitude", 0, t, values, "rad", f"{fmt.name}@{time_field}", "Roll, Pitch, Yaw deg -> rad")]
 
 
 _HANDLERS = {"IMU": _imu_like, "ACC": _imu_like, "GYR": _imu_like, "MAG": _mag, "BARO": _baro, "BAR": _baro,
@@ -401,7 +390,7 @@ _SENSOR_ORDER = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 
 
 
 def _batches(heads: np.ndarray, head_offsets: np.ndarray, data: np.ndarray, data_offsets: np.ndarray,
-             notes: list[str], path: Path) -> list[_Raw]:
+             notes: list[str], path: Path) -> list[RawStream]:
     """ISBH/ISBD batch samples: each ISBD belongs to the latest ISBH before it with the same N."""
     if len(heads) == 0 or len(data) == 0:
         return []
@@ -430,12 +419,12 @@ def _batches(heads: np.ndarray, head_offsets: np.ndarray, data: np.ndarray, data
             mask = valid[sel]
             t = t_us[sel][mask]
             order = np.argsort(t, kind="stable")
-            out.append(_Raw(sensor, int(inst), t[order], xyz[sel][mask][order], unit, "ISBD@SampleUS+k/smp_rate",
+            out.append(RawStream(sensor, int(inst), t[order], xyz[sel][mask][order], unit, "ISBD@SampleUS+k/smp_rate",
                             "int16 / ISBH.mul"))
     return out
 
 
-def _gnss_raw(heads: np.ndarray, head_offsets: np.ndarray, meas: np.ndarray, meas_offsets: np.ndarray) -> list[_Raw]:
+def _gnss_raw(heads: np.ndarray, head_offsets: np.ndarray, meas: np.ndarray, meas_offsets: np.ndarray) -> list[RawStream]:
     if len(meas) == 0:
         return []
     owner = np.searchsorted(head_offsets, meas_offsets, side="right") - 1 if len(heads) else np.full(len(meas), -1)
@@ -446,35 +435,8 @@ def _gnss_raw(heads: np.ndarray, head_offsets: np.ndarray, meas: np.ndarray, mea
         if len(heads):
             col[owner >= 0] = heads[c].astype(np.float64)[owner[owner >= 0]]
         cols.append(col)
-    return [_Raw("gnss_raw", 0, meas["TimeUS"].astype(np.int64), np.column_stack(cols), ", ".join(GNSS_RAW_COLUMNS),
+    return [RawStream("gnss_raw", 0, meas["TimeUS"].astype(np.int64), np.column_stack(cols), ", ".join(GNSS_RAW_COLUMNS),
                  "GRXS+GRXH@TimeUS", ordered=False)]
-
-
-def _clean(path: Path, raw: _Raw, notes: list[str]) -> Stream | None:
-    """Drop samples with a non-finite value or a time that does not increase; None if none is left.
-
-    For ``ordered=False`` streams (raw GNSS: one row per satellite, an epoch's rows share a time)
-    equal times are kept and only the time and the measurements need be finite.
-    """
-    values = raw.values.reshape(len(raw.t_us), -1)
-    t = np.asarray(raw.t_us, dtype=np.float64)
-    checked = values if raw.ordered else values[:, :3]
-    finite = np.isfinite(checked).all(axis=1) & np.isfinite(t)
-    keep = finite.copy()
-    if len(t) > 1:
-        prior = np.maximum.accumulate(np.where(finite, t, -np.inf))[:-1]
-        keep[1:] &= (t[1:] > prior) if raw.ordered else (t[1:] >= prior)
-    label = f"{raw.sensor}[{raw.instance}] from {raw.source}"
-    if (~finite).any():
-        notes.append(f"{path}: {label}: dropped {int((~finite).sum())} of {len(t)} samples with a NaN or infinite value")
-    back = int((finite & ~keep).sum())
-    if back:
-        notes.append(f"{path}: {label}: dropped {back} of {len(t)} samples whose time did not increase "
-                     "(duplicates, or the clock went back: a reboot)")
-    if not keep.any():
-        return None
-    return Stream(raw.sensor, raw.instance, t[keep] * 1e-6, np.ascontiguousarray(values[keep], dtype=np.float64),
-                  raw.units, raw.source, path, raw.conversion)
 
 
 def _open(path: Path) -> tuple[Any, Any]:
@@ -533,7 +495,7 @@ def _read(path: Path, data: Any) -> Dataset:
             by_name[fmt.name] = fmt
     units = _units(data, by_name)
     notes: list[str] = []
-    raws: list[_Raw] = []
+    raws: list[RawStream] = []
     for name, fmt in by_name.items():
         handler = _HANDLERS.get(_base(name)) or _HANDLERS.get(name)
         if handler is None or not fmt.offsets:
@@ -559,7 +521,7 @@ def _read(path: Path, data: Any) -> Dataset:
             notes.append(f"{path}: GRXH/GRXS have an unexpected layout (missing {exc}); raw GNSS skipped")
     params, changed = _parameters(data, by_name.get("PARM"))
 
-    streams = [s for s in (_clean(path, raw, notes) for raw in raws) if s is not None]
+    streams = [s for s in (clean(path, raw, notes) for raw in raws) if s is not None]
     # IMU (what the autopilot used) first, then the per-sensor ACC/GYR, then the raw batches.
     priority = {"IMU": 0, "ACC": 1, "GYR": 1, "ISBD": 2}
     streams.sort(key=lambda s: (_SENSOR_ORDER.get(s.sensor, 99), s.instance,
@@ -594,7 +556,7 @@ def read_dataflash(path: Path) -> Dataset:
         raise InputError(path, "no such file", hint="check the path of the .bin log")
     handle, data = _open(path)
     try:
-        with np.errstate(all="ignore"):  # damaged values (NaN, inf) are dropped in _clean, and noted
+        with np.errstate(all="ignore"):  # damaged values (NaN, inf) are dropped in readers.raw.clean, and noted
             return _read(path, data)
     except InputError:
         raise

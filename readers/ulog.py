@@ -41,7 +41,6 @@ from __future__ import annotations
 import contextlib
 import io
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +48,7 @@ import numpy as np
 
 from calibgraph.dataset import Dataset, InputFile, Stream
 from calibgraph.errors import InputError
+from calibgraph.readers.raw import RawStream, clean
 
 FORMAT = "ulog"
 MAGIC = b"ULog\x01\x12\x35"
@@ -59,19 +59,6 @@ TOPICS = (
 )
 _RELATIVE_INVALID = 0x7FFFFFFF  # sensor_combined: *_timestamp_relative when that sensor has no data
 _HINT = "pass the .ulg the vehicle wrote to its SD card (log/<date>/<time>.ulg), complete"
-
-
-@dataclass
-class _Raw:
-    """One candidate stream: times in µs (int64) and values, before cleaning."""
-
-    sensor: str
-    instance: int
-    t_us: np.ndarray
-    values: np.ndarray
-    units: str
-    source: str
-    conversion: str = "none"
 
 
 def sniff(path: Path) -> bool:
@@ -106,18 +93,18 @@ def _sample_time(data: dict[str, np.ndarray]) -> tuple[str, np.ndarray]:
     return field, data[field].astype(np.int64)
 
 
-def _xyz(name: str, instance: int, data: dict[str, np.ndarray], sensor: str, units: str) -> Iterator[_Raw]:
+def _xyz(name: str, instance: int, data: dict[str, np.ndarray], sensor: str, units: str) -> Iterator[RawStream]:
     if all(k in data for k in ("x", "y", "z")):
         field, t = _sample_time(data)
-        yield _Raw(sensor, instance, t, _columns(data, ["x", "y", "z"]), units, f"{name}@{field}")
+        yield RawStream(sensor, instance, t, _columns(data, ["x", "y", "z"]), units, f"{name}@{field}")
 
 
-def _combined(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+def _combined(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
     """sensor_combined: gyro at ``timestamp``, the others at ``timestamp`` + their relative offset."""
     t = data["timestamp"].astype(np.int64)
     gyro = _vector(data, "gyro_rad", "gyro_rad_s")
     if gyro is not None:
-        yield _Raw("gyro", instance, t, gyro[1], "rad/s", f"{name}.{gyro[0]}@timestamp")
+        yield RawStream("gyro", instance, t, gyro[1], "rad/s", f"{name}.{gyro[0]}@timestamp")
 
     def shifted(field: str) -> tuple[np.ndarray, np.ndarray]:
         if field not in data:
@@ -128,19 +115,19 @@ def _combined(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator
     accel = _vector(data, "accelerometer_m_s2")
     if accel is not None:
         ta, ok = shifted("accelerometer_timestamp_relative")
-        yield _Raw("accel", instance, ta[ok], accel[1][ok], "m/s^2", f"{name}.accelerometer_m_s2@timestamp+relative")
+        yield RawStream("accel", instance, ta[ok], accel[1][ok], "m/s^2", f"{name}.accelerometer_m_s2@timestamp+relative")
     mag = _vector(data, "magnetometer_ga")
     if mag is not None:
         tm, ok = shifted("magnetometer_timestamp_relative")
         ok &= np.r_[True, tm[1:] != tm[:-1]]  # the topic repeats the last mag sample until a new one
-        yield _Raw("mag", instance, tm[ok], mag[1][ok], "gauss", f"{name}.magnetometer_ga@timestamp+relative")
+        yield RawStream("mag", instance, tm[ok], mag[1][ok], "gauss", f"{name}.magnetometer_ga@timestamp+relative")
     if "baro_pres_mbar" in data:
         tb, ok = shifted("baro_timestamp_relative")
         cols = [np.asarray(data["baro_pres_mbar"], dtype=np.float64) * 100.0]
         if "baro_temp_celcius" in data:
             cols.append(np.asarray(data["baro_temp_celcius"], dtype=np.float64))
         units = "Pa, degC" if len(cols) == 2 else "Pa"
-        yield _Raw("baro", instance, tb[ok], np.column_stack(cols)[ok], units,
+        yield RawStream("baro", instance, tb[ok], np.column_stack(cols)[ok], units,
                    f"{name}.baro_pres_mbar@timestamp+relative", "mbar × 100 -> Pa")
 
 
@@ -153,7 +140,7 @@ def _pressure_pa(p: np.ndarray) -> tuple[np.ndarray, str]:
     return p, "none"
 
 
-def _baro(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+def _baro(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
     pressure = next((f for f in ("baro_pressure_pa", "pressure") if f in data), None)
     if pressure is None:
         return
@@ -164,16 +151,16 @@ def _baro(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Ra
         cols.append(np.asarray(data[temp], dtype=np.float64))
         units = "Pa, degC"
     field, t = _sample_time(data)
-    yield _Raw("baro", instance, t, np.column_stack(cols), units, f"{name}.{pressure}@{field}", conversion)
+    yield RawStream("baro", instance, t, np.column_stack(cols), units, f"{name}.{pressure}@{field}", conversion)
 
 
-def _range(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+def _range(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
     if "current_distance" in data:
         field, t = _sample_time(data)
-        yield _Raw("range", instance, t, _columns(data, ["current_distance"]), "m", f"{name}@{field}")
+        yield RawStream("range", instance, t, _columns(data, ["current_distance"]), "m", f"{name}@{field}")
 
 
-def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
     if all(k in data for k in ("latitude_deg", "longitude_deg", "altitude_msl_m")):
         values = _columns(data, ["latitude_deg", "longitude_deg", "altitude_msl_m"])
         conversion = "none"
@@ -193,10 +180,10 @@ def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw
     if "fix_type" in data:
         fixed = data["fix_type"] >= 2
         t, values = t[fixed], values[fixed]
-    yield _Raw("gps", instance, t, values, "deg, deg, m", f"{name}@{field}", conversion)
+    yield RawStream("gps", instance, t, values, "deg, deg, m", f"{name}@{field}", conversion)
 
 
-def _attitude(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+def _attitude(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
     names = [f"q[{i}]" for i in range(4)]
     if not all(n in data for n in names):
         return
@@ -206,11 +193,11 @@ def _attitude(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator
         pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
         yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     field, t = _sample_time(data)
-    yield _Raw("attitude", instance, t, np.column_stack([roll, pitch, yaw]), "rad", f"{name}@{field}",
+    yield RawStream("attitude", instance, t, np.column_stack([roll, pitch, yaw]), "rad", f"{name}@{field}",
                "quaternion q[0..3] (w, x, y, z) -> roll, pitch, yaw (ZYX Euler)")
 
 
-def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[_Raw]:
+def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
     if name == "sensor_combined":
         yield from _combined(name, instance, data)
     elif name == "sensor_accel":
@@ -223,7 +210,7 @@ def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterat
         mag = _vector(data, "magnetometer_ga")
         if mag is not None:
             field, t = _sample_time(data)
-            yield _Raw("mag", instance, t, mag[1], "gauss", f"{name}@{field}")
+            yield RawStream("mag", instance, t, mag[1], "gauss", f"{name}@{field}")
     elif name in ("sensor_baro", "vehicle_air_data"):
         yield from _baro(name, instance, data)
     elif name == "distance_sensor":
@@ -232,30 +219,6 @@ def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterat
         yield from _gps(name, instance, data)
     elif name == "vehicle_attitude":
         yield from _attitude(name, instance, data)
-
-
-def _clean(path: Path, raw: _Raw, notes: list[str]) -> Stream | None:
-    """Drop samples with a non-finite value or a time that does not increase; None if none is left."""
-    values = raw.values.reshape(len(raw.t_us), -1)
-    finite = np.isfinite(values).all(axis=1)
-    t = raw.t_us
-    keep = finite.copy()
-    if len(t) > 1:
-        later = np.ones(len(t), dtype=bool)
-        prior_max = np.maximum.accumulate(np.where(finite, t, np.iinfo(np.int64).min))
-        later[1:] = t[1:] > prior_max[:-1]
-        keep &= later
-    label = f"{raw.sensor}[{raw.instance}] from {raw.source}"
-    if (~finite).any():
-        notes.append(f"{path}: {label}: dropped {int((~finite).sum())} of {len(t)} samples with a NaN or infinite value")
-    back = int((finite & ~keep).sum())
-    if back:
-        notes.append(f"{path}: {label}: dropped {back} of {len(t)} samples whose time did not increase "
-                     "(repeats of one sample, or the clock went back)")
-    if not keep.any():
-        return None
-    return Stream(raw.sensor, raw.instance, t[keep].astype(np.float64) * 1e-6,
-                  np.ascontiguousarray(values[keep], dtype=np.float64), raw.units, raw.source, path, raw.conversion)
 
 
 class _GuardedFile:
@@ -337,13 +300,13 @@ def read_ulog(path: Path) -> Dataset:
     order = {name: i for i, name in enumerate(TOPICS)}
     for data in sorted(ulog.data_list, key=lambda d: (order.get(d.name, len(order)), d.multi_id)):
         try:
-            with np.errstate(all="ignore"):  # damaged values (NaN, inf) are dropped in _clean, and noted
+            with np.errstate(all="ignore"):  # damaged values (NaN, inf) are dropped in readers.raw.clean, and noted
                 raws = list(_candidates(data.name, int(data.multi_id), data.data))
         except (KeyError, ValueError, TypeError) as exc:
             notes.append(f"{path}: topic {data.name}[{data.multi_id}] has an unexpected layout ({exc}); skipped")
             continue
         for raw in raws:
-            stream = _clean(path, raw, notes)
+            stream = clean(path, raw, notes)
             if stream is not None:
                 streams.append(stream)
     sensors = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 5, "attitude": 6}
