@@ -54,6 +54,7 @@ def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str]) -> 
             sensor=spec.sensor,
             time_scale=getattr(input_cfg, "time_scale", 1.0),
             rate_hz=getattr(input_cfg, "rate_hz", None),
+            topics=tuple(getattr(input_cfg, "topics", None) or ()) or None,
         )
         part = read_input(spec.path, options)
         for stream in part.streams:

@@ -16,6 +16,8 @@ gravity: 9.80665
 input:
   time_scale: 1.0     # a table's time column times this gives seconds (1e-3 for ms, 1e-6 for us)
   rate_hz: null       # sample rate, only for tables without a time column
+  topics: null        # ROS bags: the topics to read, e.g. [/imu/data, /imu/mag]; null: every
+                      # topic of a readable message type
 
 static:
   init_duration: 30.0     # s: the still period at the start of the recording (the detector's reference)

@@ -19,6 +19,8 @@ field_norm: 1.0
 input:
   time_scale: 1.0     # a table's time column times this gives seconds (1e-3 for ms, 1e-6 for us)
   rate_hz: null       # sample rate, only for tables without a time column
+  topics: null        # ROS bags: the topics to read, e.g. [/imu/data, /imu/mag]; null: every
+                      # topic of a readable message type
 
 magnetometer:
   structure: symmetric    # symmetric: T symmetric, unit diagonal (3 terms; 9 parameters in all);

@@ -30,9 +30,12 @@ _SPLIT = re.compile(r"[,;\s]+")
 
 @dataclass(frozen=True)
 class TableOptions:
-    sensor: str | None = None  # for 4- and 3-column tables
+    """What the config says about reading inputs (every reader gets these; each takes its part)."""
+
+    sensor: str | None = None  # for 4- and 3-column tables; other readers keep only that sensor
     time_scale: float = 1.0  # multiply the time column by this to get seconds
     rate_hz: float | None = None  # for tables without a time column
+    topics: tuple[str, ...] | None = None  # ROS bags: read these topics (None: every supported one)
 
 
 def _open_text(path: Path):

@@ -451,3 +451,18 @@ def test_damaged_bags_never_crash(small_bags, tmp_path: Path) -> None:
             read_input(path)
         except InputError as exc:
             assert str(exc).startswith(str(path)) and "\n" not in str(exc)
+
+
+def test_config_names_the_topics_to_read(tmp_path):
+    """input.topics in the config reaches the reader: only the named topics become streams."""
+    from calibgraph.runner import load_config, read_inputs, InputSpec
+
+    path = write_bag("ros2_sqlite3", tmp_path)
+    pipeline, cfg, _ = load_config("imu_intrinsics", ["input.topics=[/imu, /mag]"])
+    dataset = read_inputs([InputSpec.parse(str(path))], cfg, pipeline.sensors)
+    sources = {s.source for s in dataset.streams}
+    assert {s.sensor for s in dataset.streams} == {"accel", "gyro", "mag"}
+    assert all("/imu" in src or "/mag" in src for src in sources) and not any("unstamped" in x for x in sources)
+    _, cfg, _ = load_config("imu_intrinsics", ["input.topics=[/nope]"])
+    with pytest.raises(InputError, match="has no topic /nope"):
+        read_inputs([InputSpec.parse(str(path))], cfg, pipeline.sensors)
