@@ -99,6 +99,23 @@ class Dataset:
         for key, value in other.metadata.items():
             self.metadata.setdefault(key, value)
 
+    def crop(self, start: float = 0.0, end: float | None = None) -> None:
+        """Keep the samples from ``start`` to ``end`` seconds after the earliest sample of any
+        stream (one clock per log), and note it; streams left empty are dropped."""
+        if not self.streams or (start <= 0.0 and end is None):
+            return
+        t0 = min(float(s.t[0]) for s in self.streams if s.count)
+        lo, hi = t0 + start, t0 + (end if end is not None else np.inf)
+        kept = []
+        for s in self.streams:
+            keep = (s.t >= lo) & (s.t <= hi)
+            if keep.any():
+                kept.append(Stream(s.sensor, s.instance, s.t[keep], s.values[keep], s.units, s.source, s.path,
+                                   s.conversion))
+        self.streams = kept
+        self.notes.append(f"kept {start:g} to {'the end' if end is None else f'{end:g} s'} s of the recording "
+                          "(input.start, input.end)")
+
     def sensors(self) -> list[str]:
         return sorted({s.sensor for s in self.streams})
 

@@ -18,6 +18,8 @@ input:
   rate_hz: null       # sample rate, only for tables without a time column
   topics: null        # ROS bags: the topics to read, e.g. [/imu/data, /imu/mag]; null: every
                       # topic of a readable message type
+  start: 0.0          # s after the first sample: drop what comes before (a log that opens with handling)
+  end: null           # s after the first sample: drop what comes after (null: keep to the end)
 
 static:
   init_duration: 30.0     # s: the still period at the start of the recording (the detector's reference)

@@ -21,6 +21,8 @@ input:
   rate_hz: null       # sample rate, only for tables without a time column
   topics: null        # ROS bags: the topics to read, e.g. [/imu/data, /imu/mag]; null: every
                       # topic of a readable message type
+  start: 0.0          # s after the first sample: drop what comes before (a log that opens with handling)
+  end: null           # s after the first sample: drop what comes after (null: keep to the end)
 
 magnetometer:
   structure: symmetric    # symmetric: T symmetric, unit diagonal (3 terms; 9 parameters in all);

@@ -36,6 +36,8 @@ class InputConfig(Strict):
     time_scale: float = Field(1.0, gt=0, description="multiply a table's time column by this to get seconds")
     rate_hz: float | None = Field(None, gt=0, description="sample rate of tables without a time column")
     topics: list[str] | None = Field(None, description="ROS bags: the topics to read (null: by message type)")
+    start: float = Field(0.0, ge=0, description="s after the recording's first sample: drop what comes before")
+    end: float | None = Field(None, gt=0, description="s after the first sample: drop what comes after")
 
 
 class StaticConfig(Strict):

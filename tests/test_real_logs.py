@@ -29,6 +29,10 @@ def test_bench_log_that_starts_moving_is_refused_for_the_imu(tmp_path):
                  "--set", "static.init_duration=5"], tmp_path)
     assert proc.returncode == 2 and "the first 5 s are not still" in proc.stderr
     assert "quietest stretches" in proc.stderr
+    # cropped to its still part (input.start), the log is one pose: too few for a calibration
+    proc = _run(["run", "imu_intrinsics", "--input", log, "--out", tmp_path / "out", "-q",
+                 "--set", "input.start=10", "--set", "static.init_duration=20"], tmp_path)
+    assert proc.returncode == 3 and "found at most 1 static interval" in proc.stderr
 
 
 def test_flight_log_has_too_few_magnetometer_samples(tmp_path):

@@ -42,3 +42,18 @@ def test_simulate_cli_writes_tlog_table_and_truth(tmp_path, capsys):
     assert np.all(np.abs(z) < 3.5), z
     assert cal["inputs"][0]["format"] == "tlog"
     assert "K_x" in capsys.readouterr().out
+
+
+def test_crop_keeps_the_asked_span():
+    from pathlib import Path
+
+    from calibgraph.dataset import Dataset, Stream
+
+    t = np.arange(0, 100, 0.5) + 1000.0
+    ds = Dataset([Stream("accel", 0, t, np.zeros((len(t), 3)), "m/s^2", "x", Path("x")),
+                  Stream("gyro", 0, t[t > 1050], np.zeros(((t > 1050).sum(), 3)), "rad/s", "x", Path("x"))])
+    ds.crop(10.0, 40.0)  # seconds after the earliest sample of any stream
+    a = ds.get("accel")
+    assert a.t[0] == 1010.0 and a.t[-1] == 1040.0 and a.count == 61
+    assert ds.sensors() == ["accel"]  # the gyro started after the span: its stream is gone
+    assert any("input.start" in n for n in ds.notes)
