@@ -19,7 +19,9 @@ from calibgraph.config import (
 from calibgraph.pipelines.base import Context, Pipeline, ReportSection
 from calibgraph.pipelines.stages import accel_calibration, gyro_calibration, imu_joint
 from calibgraph.pipelines.stages.results import text_table, triad_yaml, write_calibration
-from calibgraph.pipelines.stages.report import accel_report, gyro_parameter_rows, gyro_report, parameter_rows, write_html
+from calibgraph.pipelines.stages.report import (
+    accel_report, gyro_parameter_rows, gyro_report, joint_report, parameter_rows, write_html,
+)
 
 log = logging.getLogger("calibgraph")
 
@@ -225,8 +227,9 @@ class ReportStage:
             ctx.report.append(accel_report(ctx.out, ctx.results["accel_stream"], ctx.results["accelerometer"], ctx.reference))
             if "gyroscope" in ctx.results:
                 ctx.report.append(gyro_report(ctx.out, ctx.results["gyro_stream"], ctx.results["accel_stream"],
-                                              ctx.results["accelerometer"], ctx.results["gyroscope"], ctx.reference,
-                                              ctx.results.get("joint")))
+                                              ctx.results["accelerometer"], ctx.results["gyroscope"], ctx.reference))
+            if "joint" in ctx.results:
+                ctx.report.append(joint_report(ctx.results["joint"]))
         write_html(ctx.out / "report.html", "IMU intrinsics", ctx.results["calibration"], ctx.report)
 
 

@@ -243,7 +243,20 @@ def html_table(rows, reference) -> str:
     return f"<table>{head}{body}</table>"
 
 
-def gyro_report(out: Path, gyro: Stream, accel: Stream, accel_result, result, reference, joint) -> ReportSection:
+def joint_report(joint) -> ReportSection:
+    """What the joint refinement changed against the sequential stages."""
+    text = ("<p>After the two sequential stages both sensors were refined in one graph (the gravity "
+            "directions are functions of the accelerometer's calibration); the tables above show the "
+            f"joint estimate, after {joint.iterations} iterations.</p>")
+    if joint.differs:
+        text += "<p>Where joint and sequential estimates differ by more than their sigmas:</p><ul>" + "".join(
+            f"<li>{html.escape(d)}</li>" for d in joint.differs) + "</ul>"
+    else:
+        text += "<p>No parameter moved by more than its sigma.</p>"
+    return ReportSection("Joint refinement", text)
+
+
+def gyro_report(out: Path, gyro: Stream, accel: Stream, accel_result, result, reference) -> ReportSection:
     plot_pair_errors(out / "gyro_pair_errors.png", result)
     plot_attitude(out / "attitude.png", gyro, accel, accel_result, result)
     units = gyro.units if gyro.units != "as recorded" else result.prescale.units
@@ -253,11 +266,6 @@ def gyro_report(out: Path, gyro: Stream, accel: Stream, accel_result, result, re
         f"gravity-direction error RMS {np.sqrt(np.mean(result.angles_before_deg**2)):.3f}° before, "
         f"{result.residual_rms_deg:.3f}° after; noise σ {result.noise_sigma:.3g} rad/s per sample.</p>"
     )
-    if joint is not None:
-        text += "<p>Both sensors were refined jointly in one graph (the table shows the joint estimate).</p>"
-        if joint.differs:
-            text += "<p>Where joint and sequential estimates differ by more than their sigmas:</p><ul>" + "".join(
-                f"<li>{html.escape(d)}</li>" for d in joint.differs) + "</ul>"
     text += html_table(gyro_parameter_rows(result, reference, units), reference)
     return ReportSection(
         "Gyroscope",
