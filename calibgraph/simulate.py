@@ -76,10 +76,13 @@ def _readings(model: TriadModel, theta: np.ndarray, true: np.ndarray, sigma: flo
     return noisy @ np.linalg.inv(TK).T + model.b(theta)
 
 
-def simulate_session(cfg: SimulateConfig) -> Session:
-    rng = np.random.default_rng(cfg.seed)
-    dt = 1.0 / cfg.rate_hz
-    g_world = np.array([0.0, 0.0, cfg.gravity])  # NED: gravity points down
+def pose_path(rng: np.random.Generator, rate_hz: float, init_duration: float, poses: int,
+              static_duration: tuple[float, float], motion_duration: tuple[float, float]
+              ) -> tuple[np.ndarray, np.ndarray, list[tuple[float, float]]]:
+    """A multi-pose session: still for ``init_duration``, then turned into ``poses - 1`` more
+    orientations drawn uniformly from SO(3), each held still. Returns the body-to-world rotations
+    (N, 3, 3), the body rates (N, 3) and the still periods [t_start, t_end]."""
+    dt = 1.0 / rate_hz
     rotations: list[np.ndarray] = []
     rates: list[np.ndarray] = []
     static: list[tuple[float, float]] = []
@@ -92,11 +95,11 @@ def simulate_session(cfg: SimulateConfig) -> Session:
         rates.extend([np.zeros(3)] * n)
         static.append((start, (len(rotations) - 1) * dt))
 
-    hold(cfg.init_duration)
-    for _ in range(cfg.poses - 1):
+    hold(init_duration)
+    for _ in range(poses - 1):
         target = random_rotation(rng)
         phi = log_so3(R.T @ target)
-        n = max(2, int(round(rng.uniform(*cfg.motion_duration) / dt)))
+        n = max(2, int(round(rng.uniform(*motion_duration) / dt)))
         # The turn about the fixed body axis phi: its rate, sampled at the n steps, is linear
         # between samples (what the calibration's integrator assumes), and the angle is the exact
         # integral of that rate, scaled so that the turn ends on the target.
@@ -108,12 +111,19 @@ def simulate_session(cfg: SimulateConfig) -> Session:
             rotations.append(R @ exp_so3(sk * phi))
             rates.append(sd * phi)  # rotation about a fixed body axis: body rate = s' phi
         R = R @ exp_so3(phi)
-        hold(rng.uniform(*cfg.static_duration))
+        hold(rng.uniform(*static_duration))
+    return np.array(rotations), np.array(rates), static
 
-    Rs = np.array(rotations)
+
+def simulate_session(cfg: SimulateConfig) -> Session:
+    rng = np.random.default_rng(cfg.seed)
+    dt = 1.0 / cfg.rate_hz
+    g_world = np.array([0.0, 0.0, cfg.gravity])  # NED: gravity points down
+    Rs, omega, static = pose_path(rng, cfg.rate_hz, cfg.init_duration, cfg.poses, cfg.static_duration,
+                                  cfg.motion_duration)
+
     t = np.arange(len(Rs)) * dt
     force = -np.einsum("nji,j->ni", Rs, g_world)  # f_b = R^T (a - g), a = 0
-    omega = np.array(rates)
     accel_model, gyro_model = TriadModel("upper"), TriadModel("general")
     theta_a = _truth_theta(cfg.accelerometer, accel_model, "accelerometer")
     theta_g = _truth_theta(cfg.gyroscope, gyro_model, "gyroscope")

@@ -34,6 +34,7 @@ from calibgraph.config import Strict, load_raw, validate
 from calibgraph.exports import GAUSS_PER
 from calibgraph.output import atomic_directory, dump_yaml
 from calibgraph.rotation import exp_so3, log_so3, random_rotation
+from calibgraph.simulate import pose_path
 from calibgraph.triad import TriadModel
 
 
@@ -116,30 +117,6 @@ def _hand_path(cfg: MagSimulateConfig, rng) -> np.ndarray:
     return np.array(out[: cfg.samples])
 
 
-def _pose_path(cfg: MagSimulateConfig, rng) -> tuple[np.ndarray, list[tuple[float, float]]]:
-    dt = 1.0 / cfg.rate_hz
-    rotations: list[np.ndarray] = []
-    static: list[tuple[float, float]] = []
-    R = random_rotation(rng)
-
-    def hold(seconds: float) -> None:
-        n = max(1, int(round(seconds / dt)))
-        start = len(rotations) * dt
-        rotations.extend([R] * n)
-        static.append((start, (len(rotations) - 1) * dt))
-
-    hold(cfg.init_duration)
-    for _ in range(cfg.poses - 1):
-        target = random_rotation(rng)
-        phi = log_so3(R.T @ target)
-        n = max(2, int(round(rng.uniform(*cfg.motion_duration) / dt)))
-        s = (1 - np.cos(np.pi * np.arange(1, n + 1) / n)) / 2
-        rotations.extend(R @ exp_so3(si * phi) for si in s)
-        R = target
-        hold(rng.uniform(*cfg.static_duration))
-    return np.array(rotations), static
-
-
 def _heading_path(cfg: MagSimulateConfig, rng) -> tuple[np.ndarray, list[tuple[float, float]]]:
     """Level poses that differ in heading only (the nose pitched up 35° on each turn, so that the
     accelerometer sees the turns), then ``samples`` hand-turned ones for the magnetometer."""
@@ -178,7 +155,8 @@ def simulate_mag_session(cfg: MagSimulateConfig) -> MagSession:
     elif cfg.motion == "heading_poses":
         Rs, static = _heading_path(cfg, rng)
     else:
-        Rs, static = _pose_path(cfg, rng)
+        Rs, _, static = pose_path(rng, cfg.rate_hz, cfg.init_duration, cfg.poses, cfg.static_duration,
+                                  cfg.motion_duration)
     n = len(Rs)
     t = np.arange(n) / cfg.rate_hz
     dip = np.radians(cfg.dip_deg)
