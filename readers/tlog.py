@@ -337,19 +337,28 @@ def _increasing(t: np.ndarray) -> np.ndarray:
     return keep
 
 
-def _streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
+def _sources(keys, order) -> list[tuple[_Key, str]]:
+    """Stream keys (name, instance, sysid, compid) in message order, each with its source name:
+    the message, with the sender added where more than one system/component sends it."""
     senders: dict[str, set[tuple[int, int]]] = {}
-    for name, _, sysid, compid in scan.times:
+    for name, _, sysid, compid in keys:
         senders.setdefault(name, set()).add((sysid, compid))
-    order = list(_KINDS)
+    order = list(order)
+    out = []
+    for key in sorted(keys, key=lambda k: (order.index(k[0]), k[1], k[2], k[3])):
+        name, _, sysid, compid = key
+        out.append((key, name if len(senders[name]) == 1 else f"{name}[sys {sysid} comp {compid}]"))
+    return out
+
+
+def _streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
     streams: list[Stream] = []
-    for key in sorted(scan.times, key=lambda k: (order.index(k[0]), k[1], k[2], k[3])):
-        name, instance, sysid, compid = key
+    for key, source in _sources(scan.times, _KINDS):
+        name, instance = key[0], key[1]
         kind = _KINDS[name]
         t = np.asarray(scan.times[key], dtype=np.float64)
         rows = np.asarray(scan.rows[key], dtype=np.float64).reshape(len(t), 9)
         keep = _increasing(t)
-        source = name if len(senders[name]) == 1 else f"{name}[sys {sysid} comp {compid}]"
         dropped = int(len(t) - keep.sum())
         for i, sensor in enumerate(_SENSORS):
             values = rows[keep, 3 * i : 3 * i + 3]
@@ -367,15 +376,10 @@ def _streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
 
 
 def _other_streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
-    senders: dict[str, set[tuple[int, int]]] = {}
-    for name, _, sysid, compid in scan.other_times:
-        senders.setdefault(name, set()).add((sysid, compid))
-    order = list(_OTHERS)
     streams: list[Stream] = []
-    for key in sorted(scan.other_times, key=lambda k: (order.index(k[0]), k[1], k[2], k[3])):
-        name, instance, sysid, compid = key
+    for key, source in _sources(scan.other_times, _OTHERS):
+        name, instance = key[0], key[1]
         kind = _OTHERS[name]
-        source = name if len(senders[name]) == 1 else f"{name}[sys {sysid} comp {compid}]"
         label = f"{kind.sensor}[{instance}] from {source}"
         if scan.invalid[key]:
             what = "without a fix" if kind.valid_field == "fix_type" else f"with {kind.valid_field} unknown"
