@@ -25,3 +25,19 @@ def numerical_jacobian(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
         xm[i] -= step
         cols.append((f(xp) - f(xm)) / (2.0 * step))
     return np.column_stack(cols)
+
+
+def damage(data: bytes, rng, op: int) -> bytes:
+    """``data`` damaged one of four ways (``op`` 0-3): bytes flipped, cut off, deleted, inserted."""
+    data = bytearray(data)
+    at = rng.randrange(len(data))
+    if op == 0:
+        for _ in range(rng.randint(1, 8)):
+            data[rng.randrange(len(data))] = rng.randrange(256)
+    elif op == 1:
+        data = data[:at]
+    elif op == 2:
+        del data[at : at + rng.randint(1, 200)]
+    else:
+        data[at:at] = rng.randbytes(rng.randint(1, 50))
+    return bytes(data)

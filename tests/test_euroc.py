@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from calibgraph.errors import InputError
+from helpers import damage
 from calibgraph.readers import read_input
 from calibgraph.readers import euroc
 from calibgraph.readers.euroc import image_files, read_euroc
@@ -208,19 +209,8 @@ def test_damaged_files_never_crash(tmp_path: Path) -> None:
         for path, data in seeds.items():
             path.write_bytes(data)
         target = list(seeds)[i % 3]
-        data = bytearray(seeds[target])
-        at = rng.randrange(len(data))
-        op = i // 3 % 4
-        if op == 0:
-            for _ in range(rng.randint(1, 8)):
-                data[rng.randrange(len(data))] = rng.randrange(256)
-        elif op == 1:
-            data = data[:at]
-        elif op == 2:
-            del data[at : at + rng.randint(1, 200)]
-        else:
-            data[at:at] = rng.randbytes(rng.randint(1, 50))
-        target.write_bytes(bytes(data))
+        data = damage(seeds[target], rng, i // 3 % 4)
+        target.write_bytes(data)
         try:
             read_input(tmp_path)
         except InputError as exc:

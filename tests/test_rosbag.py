@@ -13,6 +13,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
 from calibgraph.errors import InputError
+from helpers import damage
 from calibgraph.readers import read_input
 from calibgraph.readers import rosbag
 from calibgraph.readers.rosbag import RosbagOptions, frames, read_rosbag
@@ -433,20 +434,9 @@ def test_damaged_bags_never_crash(small_bags, tmp_path: Path) -> None:
     suffix = {"ros1": ".bag", "ros2_sqlite3": ".db3", "ros2_mcap": ".mcap"}
     for i in range(90):
         kind = KINDS[i % 3]
-        data = bytearray(seeds[kind])
-        at = rng.randrange(len(data))
-        op = i // 3 % 4
-        if op == 0:
-            for _ in range(rng.randint(1, 8)):
-                data[rng.randrange(len(data))] = rng.randrange(256)
-        elif op == 1:
-            data = data[:at]
-        elif op == 2:
-            del data[at : at + rng.randint(1, 200)]
-        else:
-            data[at:at] = rng.randbytes(rng.randint(1, 50))
+        data = damage(seeds[kind], rng, i // 3 % 4)
         path = tmp_path / f"damaged{i}{suffix[kind]}"
-        path.write_bytes(bytes(data))
+        path.write_bytes(data)
         try:
             read_input(path)
         except InputError as exc:
