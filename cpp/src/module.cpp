@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "gps_arm.h"
 #include "gyro_integration.h"
 #include "static_detector.h"
 #include "triad_norm.h"
@@ -141,4 +142,30 @@ NB_MODULE(_core, mod) {
         return q;
       },
       "t"_a, "raw"_a, "theta"_a, "basis"_a, "Quaternions [w, x, y, z] (N, 4) of the integrated calibrated rate.");
+
+  mod.def(
+      "gps_position_arm",
+      [](Array2 T, Array1 v, Array1 r, double dt, Array1 b, Array1 data) {
+        require(T.shape(0) == 4 && T.shape(1) == 4, "T must have shape (4, 4)");
+        require(v.shape(0) == 3 && r.shape(0) == 3 && b.shape(0) == 3, "v, r and b must have 3 entries");
+        require(data.shape(0) == 11, "data must be [z(3), omega(3), f(3), tau0, g]");
+        Out2 out = new_out2(3, 17);
+        calibgraph::gps_position_arm(T.data(), v.data(), r.data(), dt, b.data(), data.data(), out.data());
+        return out;
+      },
+      "T"_a, "v"_a, "r"_a, "dt"_a, "b"_a, "data"_a,
+      "GPS position error with lever arm, time offset and bias (3, 17): [e | d/dpose(6) | d/dv | d/dr | d/ddt | d/db].");
+
+  mod.def(
+      "gps_velocity_arm",
+      [](Array2 T, Array1 v, Array1 r, double dt, Array1 data) {
+        require(T.shape(0) == 4 && T.shape(1) == 4, "T must have shape (4, 4)");
+        require(v.shape(0) == 3 && r.shape(0) == 3, "v and r must have 3 entries");
+        require(data.shape(0) == 11, "data must be [z(3), omega(3), f(3), tau0, g]");
+        Out2 out = new_out2(3, 14);
+        calibgraph::gps_velocity_arm(T.data(), v.data(), r.data(), dt, data.data(), out.data());
+        return out;
+      },
+      "T"_a, "v"_a, "r"_a, "dt"_a, "data"_a,
+      "GPS velocity error with lever arm and time offset (3, 14): [e | d/dpose(6) | d/dv | d/dr | d/ddt].");
 }
