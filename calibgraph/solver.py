@@ -49,6 +49,22 @@ def levenberg_marquardt(
     error = graph.error(values)
     initial_error = error
     lam = lambda_initial
+    cache: dict[float, gtsam.GaussianFactorGraph] = {}
+
+    def damping(lam: float) -> gtsam.GaussianFactorGraph:
+        """sqrt(lambda) I on every variable, built once per value of lambda (a loop over the keys
+        in Python is the slow part of a step on graphs of many thousands of variables)."""
+        if lam not in cache:
+            if len(cache) > 8:
+                cache.clear()
+            prior = gtsam.GaussianFactorGraph()
+            root = np.sqrt(lam)
+            for key, dim in dims.items():
+                prior.add(key, root * np.eye(dim), np.zeros(dim), units[dim])
+            cache[lam] = prior
+        return cache[lam]
+
+    units = {dim: gtsam.noiseModel.Unit.Create(dim) for dim in set(dims.values())}
     converged = False
     iteration = 0
     for iteration in range(1, max_iterations + 1):
@@ -56,9 +72,7 @@ def levenberg_marquardt(
         improved = False
         while lam <= lambda_max:
             damped = linear.clone()
-            for key in values.keys():
-                dim = dims[key]
-                damped.add(key, np.sqrt(lam) * np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
+            damped.push_back(damping(lam))
             try:
                 delta = damped.optimize()
             except RuntimeError:  # indeterminant even with this damping: damp more
