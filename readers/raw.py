@@ -22,6 +22,7 @@ class RawStream:
     source: str
     conversion: str = "none"
     ordered: bool = True  # False: rows may share a time (raw GNSS epochs); keep them all
+    note: str = ""  # what the reader has to say about the stream, added to the notes by clean()
 
 
 def clean(path: Path, raw: RawStream, notes: list[str]) -> Stream | None:
@@ -40,6 +41,8 @@ def clean(path: Path, raw: RawStream, notes: list[str]) -> Stream | None:
         prior = np.maximum.accumulate(np.where(finite, t, -np.inf))[:-1]
         keep[1:] &= (t[1:] > prior) if raw.ordered else (t[1:] >= prior)
     label = f"{raw.sensor}[{raw.instance}] from {raw.source}"
+    if raw.note:
+        notes.append(f"{path}: {label}: {raw.note}")
     if (~finite).any():
         notes.append(f"{path}: {label}: dropped {int((~finite).sum())} of {len(t)} samples with a NaN or infinite value")
     back = int((finite & ~keep).sum())

@@ -29,8 +29,10 @@ vehicle_attitude       attitude   roll, pitch, yaw (rad, ZYX Euler angles) from 
 
 Columns: baro is (pressure Pa, temperature degC) or pressure alone; gps is (lat deg, lon deg,
 alt m above MSL). Time is the log's boot clock (µs -> s): ``timestamp_sample`` (when the sensor
-sampled) where the topic has it, else ``timestamp`` (when it was published); the stream's
-``source`` names which, e.g. ``sensor_accel@timestamp_sample``; ``@timestamp+relative`` is
+sampled) where the topic has it and fills it in, else ``timestamp`` (when it was published): a
+topic whose ``timestamp_sample`` is mostly 0 (unset, as PX4 v1.14's GPS drivers leave it) uses
+``timestamp``, and a note says so. The stream's ``source`` names the field used, e.g.
+``sensor_accel@timestamp_sample``; ``@timestamp+relative`` is
 sensor_combined's ``timestamp`` plus the sensor's ``*_timestamp_relative`` field. Samples whose time does not
 increase, or with a NaN/infinite value, are dropped and noted. The log's parameters (with the
 vehicle's own calibration, CAL_*) go to ``dataset.metadata["parameters"]``.
@@ -88,15 +90,32 @@ def _vector(data: dict[str, np.ndarray], *bases: str) -> tuple[str, np.ndarray] 
     return None
 
 
-def _sample_time(data: dict[str, np.ndarray]) -> tuple[str, np.ndarray]:
-    field = "timestamp_sample" if "timestamp_sample" in data else "timestamp"
-    return field, data[field].astype(np.int64)
+def _sample_time(data: dict[str, np.ndarray]) -> tuple[str, np.ndarray, str]:
+    """The topic's time field, its µs values and a note (or "").
+
+    ``timestamp_sample`` (when the sensor sampled) where the topic has it and fills it in, else
+    ``timestamp`` (when it was published). Some drivers leave ``timestamp_sample`` at 0 (PX4 v1.14's
+    GPS drivers in ``sensor_gps`` / ``vehicle_gps_position``): when more than half of it is 0 the
+    topic's ``timestamp`` is used throughout; a few zeros are replaced by their ``timestamp``.
+    """
+    t = data["timestamp"].astype(np.int64)
+    if "timestamp_sample" not in data:
+        return "timestamp", t, ""
+    sample = data["timestamp_sample"].astype(np.int64)
+    unset = sample == 0
+    if not unset.any():
+        return "timestamp_sample", sample, ""
+    count = f"timestamp_sample is 0 (unset) in {int(unset.sum())} of {len(sample)} samples"
+    if 2 * int(unset.sum()) > len(sample):
+        return "timestamp", t, f"{count}: the times are timestamp (when published) instead"
+    return "timestamp_sample", np.where(unset, t, sample), f"{count}: their timestamp (when published) is used"
 
 
 def _xyz(name: str, instance: int, data: dict[str, np.ndarray], sensor: str, units: str) -> Iterator[RawStream]:
     if all(k in data for k in ("x", "y", "z")):
-        field, t = _sample_time(data)
-        yield RawStream(sensor, instance, t, _columns(data, ["x", "y", "z"]), units, f"{name}@{field}")
+        field, t, note = _sample_time(data)
+        yield RawStream(sensor, instance, t, _columns(data, ["x", "y", "z"]), units, f"{name}@{field}",
+                        note=note)
 
 
 def _combined(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
@@ -150,14 +169,15 @@ def _baro(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[Raw
     if temp is not None:
         cols.append(np.asarray(data[temp], dtype=np.float64))
         units = "Pa, degC"
-    field, t = _sample_time(data)
-    yield RawStream("baro", instance, t, np.column_stack(cols), units, f"{name}.{pressure}@{field}", conversion)
+    field, t, note = _sample_time(data)
+    yield RawStream("baro", instance, t, np.column_stack(cols), units, f"{name}.{pressure}@{field}", conversion,
+                    note=note)
 
 
 def _range(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
     if "current_distance" in data:
-        field, t = _sample_time(data)
-        yield RawStream("range", instance, t, _columns(data, ["current_distance"]), "m", f"{name}@{field}")
+        field, t, note = _sample_time(data)
+        yield RawStream("range", instance, t, _columns(data, ["current_distance"]), "m", f"{name}@{field}", note=note)
 
 
 def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
@@ -176,11 +196,11 @@ def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawS
             conversion += "; alt mm × 1e-3 -> m"
     else:
         return
-    field, t = _sample_time(data)
+    field, t, note = _sample_time(data)
     if "fix_type" in data:
         fixed = data["fix_type"] >= 2
         t, values = t[fixed], values[fixed]
-    yield RawStream("gps", instance, t, values, "deg, deg, m", f"{name}@{field}", conversion)
+    yield RawStream("gps", instance, t, values, "deg, deg, m", f"{name}@{field}", conversion, note=note)
 
 
 def _attitude(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
@@ -192,9 +212,9 @@ def _attitude(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator
         roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
         pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
         yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    field, t = _sample_time(data)
+    field, t, note = _sample_time(data)
     yield RawStream("attitude", instance, t, np.column_stack([roll, pitch, yaw]), "rad", f"{name}@{field}",
-               "quaternion q[0..3] (w, x, y, z) -> roll, pitch, yaw (ZYX Euler)")
+               "quaternion q[0..3] (w, x, y, z) -> roll, pitch, yaw (ZYX Euler)", note=note)
 
 
 def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
@@ -209,8 +229,8 @@ def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterat
     elif name == "vehicle_magnetometer":
         mag = _vector(data, "magnetometer_ga")
         if mag is not None:
-            field, t = _sample_time(data)
-            yield RawStream("mag", instance, t, mag[1], "gauss", f"{name}@{field}")
+            field, t, note = _sample_time(data)
+            yield RawStream("mag", instance, t, mag[1], "gauss", f"{name}@{field}", note=note)
     elif name in ("sensor_baro", "vehicle_air_data"):
         yield from _baro(name, instance, data)
     elif name == "distance_sensor":
