@@ -436,7 +436,7 @@ def _gnss_raw(heads: np.ndarray, head_offsets: np.ndarray, meas: np.ndarray, mea
             col[owner >= 0] = heads[c].astype(np.float64)[owner[owner >= 0]]
         cols.append(col)
     return [RawStream("gnss_raw", 0, meas["TimeUS"].astype(np.int64), np.column_stack(cols), ", ".join(GNSS_RAW_COLUMNS),
-                 "GRXS+GRXH@TimeUS", ordered=False)]
+                 "GRXS+GRXH@TimeUS", ordered=False, required=3)]
 
 
 def _open(path: Path) -> tuple[Any, Any]:

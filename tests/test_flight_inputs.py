@@ -62,3 +62,39 @@ def test_a_few_unset_sample_times_take_their_timestamp() -> None:
     assert raw.source == "distance_sensor@timestamp_sample"
     np.testing.assert_array_equal(raw.t_us, [990, 2000, 2990, 3990])
     assert "timestamp_sample is 0 (unset) in 1 of 4 samples" in raw.note
+
+
+# -- cleaning -----------------------------------------------------------------------------------
+
+
+def _raw(t_us, values, **kw) -> RawStream:
+    return RawStream("gps", 0, np.asarray(t_us, dtype=np.int64), np.asarray(values, dtype=np.float64), "deg, deg, m",
+                     "vehicle_gps_position@timestamp_sample", **kw)
+
+
+def test_most_of_a_stream_with_times_not_increasing_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "log.ulg"
+    raw = _raw([0, 0, 0, 0, 0, 100, 200], np.ones((7, 3)))
+    with pytest.raises(InputError) as info:
+        clean(path, raw, [])
+    text = str(info.value)
+    assert text.startswith(f"{path}: gps[0] from vehicle_gps_position@timestamp_sample: ")
+    assert "the time of 4 of 7 samples does not increase" in text and "split the log at the reboot" in text
+
+
+def test_a_few_times_not_increasing_are_a_note(tmp_path: Path) -> None:
+    notes: list[str] = []
+    stream = clean(tmp_path / "log.ulg", _raw([0, 100, 100, 200, 50, 300, 400], np.ones((7, 3))), notes)
+    assert stream.count == 5
+    assert notes == [f"{tmp_path / 'log.ulg'}: gps[0] from vehicle_gps_position@timestamp_sample: dropped 2 of 7 "
+                     "samples whose time did not increase (repeats of one sample, or the clock went back: a reboot)"]
+
+
+def test_unknown_trailing_columns_do_not_drop_a_row(tmp_path: Path) -> None:
+    values = np.array([[1.0, 2.0, np.nan], [1.0, np.nan, np.nan], [np.nan] * 3, [3.0, 4.0, 5.0]])
+    notes: list[str] = []
+    stream = clean(tmp_path / "x.bin", _raw([1, 2, 3, 4], values, required=2), notes)
+    np.testing.assert_array_equal(stream.t, [1e-6, 4e-6])  # rows 1 and 2 lack a required column
+    assert "dropped 2 of 4 samples with a NaN" in notes[0]
+    anything = clean(tmp_path / "x.bin", _raw([1, 2, 3, 4], values, required=0), [])
+    assert anything.count == 3  # only the row with no value at all is dropped
