@@ -22,13 +22,25 @@ vehicle_air_data       baro       ``baro_pressure_pa`` (Pa), ``baro_temp_celcius
 distance_sensor        range      ``current_distance`` (m)
 vehicle_gps_position,  gps        ``lat, lon`` (int32, 1e-7 deg) and ``alt`` (int32, mm above MSL) in
 sensor_gps                        older logs; ``latitude_deg, longitude_deg`` (deg) and
-                                  ``altitude_msl_m`` (m) in newer; samples without a fix (fix_type < 2)
+                                  ``altitude_msl_m`` (m above MSL) in newer; then ``eph``, ``epv``
+                                  (m, 1-sigma; NaN where 0); samples without a fix (fix_type < 2)
                                   are dropped
+                       gps_vel    ``vel_n_m_s, vel_e_m_s, vel_d_m_s`` (m/s, NED) where
+                                  ``vel_ned_valid`` and fix_type >= 3
 vehicle_attitude       attitude   roll, pitch, yaw (rad, ZYX Euler angles) from ``q[0..3]`` (w, x, y, z)
+vehicle_local_position reference  ``x, y, z`` (m) and ``vx, vy, vz`` (m/s): the estimator's own track,
+                                  NED from its local origin; a component is NaN where ``xy_valid``,
+                                  ``z_valid``, ``v_xy_valid`` or ``v_z_valid`` is false. The origin
+                                  (``ref_lat, ref_lon`` deg, ``ref_alt`` m above MSL of the first row
+                                  with ``xy_global``) is in the stream's ``conversion`` and in
+                                  ``dataset.metadata["reference_origin"]``; samples relative to
+                                  another origin are dropped, with a note
 =====================  =========  ==============================================================
 
 Columns: baro is (pressure Pa, temperature degC) or pressure alone; gps is (lat deg, lon deg,
-alt m above MSL). Time is the log's boot clock (µs -> s): ``timestamp_sample`` (when the sensor
+alt m above MSL, horizontal and vertical accuracy m) where the topic has ``eph``/``epv``, else the
+first three; gps_vel is (vn, ve, vd m/s); reference is (x, y, z m, vx, vy, vz m/s). The body
+frame is FRD (``dataset.metadata["body_frame"]``). Time is the log's boot clock (µs -> s): ``timestamp_sample`` (when the sensor
 sampled) where the topic has it and fills it in, else ``timestamp`` (when it was published): a
 topic whose ``timestamp_sample`` is mostly 0 (unset, as PX4 v1.14's GPS drivers leave it) uses
 ``timestamp``, and a note says so. The stream's ``source`` names the field used, e.g.
@@ -57,7 +69,7 @@ MAGIC = b"ULog\x01\x12\x35"
 TOPICS = (
     "sensor_combined", "sensor_accel", "sensor_gyro", "sensor_mag", "vehicle_magnetometer",
     "sensor_baro", "vehicle_air_data", "distance_sensor", "vehicle_gps_position", "sensor_gps",
-    "vehicle_attitude",
+    "vehicle_attitude", "vehicle_local_position",
 )
 _RELATIVE_INVALID = 0x7FFFFFFF  # sensor_combined: *_timestamp_relative when that sensor has no data
 _HINT = "pass the .ulg the vehicle wrote to its SD card (log/<date>/<time>.ulg), complete"
@@ -181,9 +193,10 @@ def _range(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[Ra
 
 
 def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
+    """gps (lat, lon, alt above MSL, and eph, epv where the topic has them) and gps_vel."""
     if all(k in data for k in ("latitude_deg", "longitude_deg", "altitude_msl_m")):
         values = _columns(data, ["latitude_deg", "longitude_deg", "altitude_msl_m"])
-        conversion = "none"
+        conversion = "none"  # already deg, deg, m (above MSL)
     elif all(k in data for k in ("lat", "lon", "alt")):
         values = _columns(data, ["lat", "lon", "alt"])
         if np.issubdtype(data["lat"].dtype, np.integer):
@@ -193,14 +206,69 @@ def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawS
             conversion = "lat, lon in deg"
         if np.issubdtype(data["alt"].dtype, np.integer):
             values[:, 2] *= 1e-3
-            conversion += "; alt mm × 1e-3 -> m"
+            conversion += "; alt mm × 1e-3 -> m above MSL"
+        else:
+            conversion += "; alt m above MSL"
     else:
         return
+    units = "deg, deg, m"
+    if "eph" in data and "epv" in data:
+        values = np.column_stack([values, _columns(data, ["eph", "epv"])])
+        values[:, 3:][~(values[:, 3:] > 0)] = np.nan  # 0 (or less): not known
+        units = "deg, deg, m, m, m"
+        accuracy = "eph, epv: the receiver's horizontal and vertical accuracy, 1-sigma m"
+        conversion = accuracy if conversion == "none" else f"{conversion}; {accuracy}"
     field, t, note = _sample_time(data)
-    if "fix_type" in data:
-        fixed = data["fix_type"] >= 2
-        t, values = t[fixed], values[fixed]
-    yield RawStream("gps", instance, t, values, "deg, deg, m", f"{name}@{field}", conversion, note=note)
+    fix = data["fix_type"].astype(np.int64) if "fix_type" in data else np.full(len(t), 3)
+    fixed = fix >= 2
+    yield RawStream("gps", instance, t[fixed], values[fixed], units, f"{name}@{field}", conversion, required=3,
+                    note=note)
+    velocity = ["vel_n_m_s", "vel_e_m_s", "vel_d_m_s"]
+    if all(k in data for k in velocity):
+        valid = fix >= 3
+        if "vel_ned_valid" in data:
+            valid &= data["vel_ned_valid"].astype(bool)
+        yield RawStream("gps_vel", instance, t[valid], _columns(data, velocity)[valid], "m/s", f"{name}@{field}",
+                        "vel_n_m_s, vel_e_m_s, vel_d_m_s (NED) where vel_ned_valid and fix_type >= 3", note=note)
+
+
+def origin(data: dict[str, np.ndarray]) -> tuple[float, float, float] | None:
+    """(ref_lat deg, ref_lon deg, ref_alt m above MSL) of vehicle_local_position's first row with a
+    global origin (``xy_global``), or None when it never has one."""
+    if not all(k in data for k in ("ref_lat", "ref_lon", "ref_alt", "xy_global")):
+        return None
+    ref = _columns(data, ["ref_lat", "ref_lon", "ref_alt"])
+    ok = data["xy_global"].astype(bool) & np.isfinite(ref).all(axis=1)
+    if not ok.any():
+        return None
+    return tuple(float(v) for v in ref[np.argmax(ok)])
+
+
+def _reference(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
+    """vehicle_local_position: the estimator's position and velocity, NED, from its local origin."""
+    fields = ["x", "y", "z", "vx", "vy", "vz"]
+    if not all(k in data for k in fields):
+        return
+    values = _columns(data, fields)
+    for flag, cols in (("xy_valid", [0, 1]), ("z_valid", [2]), ("v_xy_valid", [3, 4]), ("v_z_valid", [5])):
+        if flag in data:
+            values[~data[flag].astype(bool)[:, None] & np.isin(np.arange(6), cols)[None, :]] = np.nan
+    field, t, note = _sample_time(data)
+    where = origin(data)
+    if where is None:
+        conversion = ("x, y, z, vx, vy, vz (NED, m, m/s), NaN where the estimator marks them invalid; "
+                      "origin: the estimator's local one, with no global position (xy_global never set)")
+    else:
+        ref = _columns(data, ["ref_lat", "ref_lon", "ref_alt"])
+        same = np.all(ref == np.asarray(where), axis=1)
+        if not same.all():
+            note = "; ".join(filter(None, [note, f"dropped {int((~same).sum())} of {len(t)} samples relative to "
+                                           "another origin (before the global origin was set, or after it moved)"]))
+            t, values = t[same], values[same]
+        conversion = ("x, y, z, vx, vy, vz (NED, m, m/s), NaN where the estimator marks them invalid; origin "
+                      f"ref_lat {where[0]:.7f} deg, ref_lon {where[1]:.7f} deg, ref_alt {where[2]:.3f} m above MSL")
+    yield RawStream("reference", instance, t, values, "m, m, m, m/s, m/s, m/s", f"{name}@{field}", conversion,
+                    required=0, note=note)
 
 
 def _attitude(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
@@ -239,6 +307,8 @@ def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterat
         yield from _gps(name, instance, data)
     elif name == "vehicle_attitude":
         yield from _attitude(name, instance, data)
+    elif name == "vehicle_local_position":
+        yield from _reference(name, instance, data)
 
 
 class _GuardedFile:
@@ -329,7 +399,8 @@ def read_ulog(path: Path) -> Dataset:
             stream = clean(path, raw, notes)
             if stream is not None:
                 streams.append(stream)
-    sensors = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 5, "attitude": 6}
+    sensors = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 5, "gps_vel": 6, "attitude": 7,
+               "reference": 8}
     streams.sort(key=lambda s: (sensors.get(s.sensor, 99), s.instance))  # stable: topic order kept
 
     if ulog.file_corruption:
@@ -353,7 +424,12 @@ def read_ulog(path: Path) -> Dataset:
         "parameters": dict(ulog.initial_parameters),
         "changed_parameters": [(int(t) * 1e-6, k, v) for t, k, v in ulog.changed_parameters],
         "info": {k: v for k, v in ulog.msg_info_dict.items() if isinstance(v, (str, int, float))},
+        "body_frame": "FRD",
     })
+    local = next((d for d in sorted(ulog.data_list, key=lambda d: d.multi_id) if d.name == "vehicle_local_position"), None)
+    where = origin(local.data) if local is not None else None
+    if where is not None:
+        meta["reference_origin"] = where
     return dataset
 
 

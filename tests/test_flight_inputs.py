@@ -98,3 +98,68 @@ def test_unknown_trailing_columns_do_not_drop_a_row(tmp_path: Path) -> None:
     assert "dropped 2 of 4 samples with a NaN" in notes[0]
     anything = clean(tmp_path / "x.bin", _raw([1, 2, 3, 4], values, required=0), [])
     assert anything.count == 3  # only the row with no value at all is dropped
+
+
+# -- ULog: GPS velocity and accuracy, the autopilot's estimate ------------------------------------
+
+
+@pytest.fixture(scope="module")
+def flight():
+    return read_ulog(FLIGHT)
+
+
+def test_flight_gps_velocity_and_accuracy(flight) -> None:
+    ref = pyulog.ULog(str(FLIGHT), ["vehicle_gps_position"]).get_dataset("vehicle_gps_position").data
+    vel = flight.get("gps_vel")
+    assert vel.source == "vehicle_gps_position@timestamp" and vel.units == "m/s" and vel.count == 179
+    np.testing.assert_array_equal(vel.values, np.column_stack([ref["vel_n_m_s"], ref["vel_e_m_s"], ref["vel_d_m_s"]]))
+    assert "NED" in vel.conversion and np.abs(vel.values).max() < 10.0  # a slow survey flight
+    gps = flight.get("gps")
+    assert gps.units == "deg, deg, m, m, m" and gps.values.shape == (179, 5)
+    np.testing.assert_array_equal(gps.values[:, 3:], np.column_stack([ref["eph"], ref["epv"]]))
+    assert 0.4 < gps.values[:, 3].min() and gps.values[:, 4].max() < 1.5  # a good fix: metres, 1-sigma
+    assert "1-sigma m" in gps.conversion
+
+
+def test_flight_reference_is_the_estimators_ned_track(flight) -> None:
+    ref = flight.get("reference")
+    assert ref.source == "vehicle_local_position@timestamp" and ref.units == "m, m, m, m/s, m/s, m/s"
+    assert ref.count == 315 and ref.values.shape == (315, 6) and 9.0 < ref.rate_hz < 10.5
+    assert np.isfinite(ref.values).all()  # every flag valid in this flight
+    origin = flight.metadata["reference_origin"]
+    assert origin == pytest.approx((47.3565835, 8.5189385, 419.888), abs=1e-3)
+    assert "ref_lat 47.3565835 deg" in ref.conversion and "above MSL" in ref.conversion
+    # the flight is a few tens of metres around the origin, 6 to 17 m up (NED: z negative)
+    assert np.abs(ref.values[:, :2]).max() < 40.0 and -18.0 < ref.values[:, 2].min() and ref.values[:, 2].max() < -6.0
+    # it agrees with the GPS: the first fix's offset from the origin, and the velocity
+    gps, vel = flight.get("gps"), flight.get("gps_vel")
+    north = np.radians(gps.values[0, 0] - origin[0]) * 6_371_000.0
+    east = np.radians(gps.values[0, 1] - origin[1]) * 6_371_000.0 * np.cos(np.radians(origin[0]))
+    at = np.interp(gps.t[0], ref.t, ref.values[:, 0]), np.interp(gps.t[0], ref.t, ref.values[:, 1])
+    assert at == pytest.approx((north, east), abs=1.0)
+    v = np.column_stack([np.interp(vel.t, ref.t, ref.values[:, k]) for k in (3, 4, 5)])
+    inside = (vel.t > ref.t[0]) & (vel.t < ref.t[-1])
+    assert np.median(np.linalg.norm(v[inside] - vel.values[inside], axis=1)) < 0.5
+    assert flight.metadata["body_frame"] == "FRD" and flight.notes == []
+
+
+def test_reference_marks_invalid_components_nan() -> None:
+    """The bench log's estimator has height but no horizontal position: x, y, vx, vy are NaN."""
+    ds = read_ulog(FMUV5)
+    ref = ds.get("reference")
+    assert ref.count == 91 and np.isnan(ref.values[:, [0, 1, 3, 4]]).all() and np.isfinite(ref.values[:, [2, 5]]).all()
+    assert "xy_global never set" in ref.conversion and "reference_origin" not in ds.metadata
+
+
+def test_gps_velocity_needs_a_valid_3d_fix() -> None:
+    n = 4
+    data = _topic(timestamp=np.arange(1, n + 1, dtype=np.uint64) * 200_000, lat=np.full(n, 473565765, np.int32),
+                  lon=np.full(n, 85189121, np.int32), alt=np.full(n, 428924, np.int32),
+                  eph=np.array([0.5, 0.0, 0.6, 0.7], np.float32), epv=np.full(n, 0.9, np.float32),
+                  vel_n_m_s=np.full(n, 1.0, np.float32), vel_e_m_s=np.full(n, 2.0, np.float32),
+                  vel_d_m_s=np.full(n, -0.5, np.float32), vel_ned_valid=np.array([1, 1, 0, 1], bool),
+                  fix_type=np.array([2, 3, 3, 3], np.uint8))
+    gps, vel = _candidates("vehicle_gps_position", 0, data)
+    assert (gps.sensor, vel.sensor) == ("gps", "gps_vel")
+    assert len(gps.t_us) == 4 and np.isnan(gps.values[1, 3])  # eph 0: not known
+    np.testing.assert_array_equal(vel.t_us, [400_000, 800_000])  # 2D fix, velocity not valid: left out
