@@ -1,0 +1,772 @@
+"""A simulated multicopter flight with known truth: IMU and GPS (lever arm, latency, bias, outliers).
+
+This is the reference the flight estimator is tested against, so its physics is written here on
+its own: nothing from the estimator (calibgraph.factors, graph, GTSAM preintegration) is used.
+
+Frames and conventions
+----------------------
+World NED (x north, y east, z down), a local tangent plane at ``origin`` (WGS84); body FRD.
+``R`` (= R_wb) takes body vectors to the world; quaternions are Hamilton ``[w, x, y, z]``, body to
+world. Gravity in the world is ``g_w = [0, 0, +g]``. Time is seconds (float64) on the log clock,
+which is the IMU's clock and the truth's time; the simulation starts at t = 0.
+
+Trajectory (analytic, so every derivative is exact)
+---------------------------------------------------
+``p(t) = p0 - h s(t) e_z + S(tau(t)) - S(t0)``: ``s`` is a degree-9 smooth step from 0 to 1 over
+``[t0, t0 + takeoff_s]`` (t0 = ``still_s``; its first four derivatives vanish at both ends, so p is
+C4), ``h`` the climb (``altitude_m``), ``S`` a sum of sinusoids (a figure-eight, a circle and four
+shorter waves in the horizontal, scaled so that |S'| <= max_speed and |S''| <= max_accel; two small
+vertical waves), and ``tau(t) = t0 + integral_t0^t s`` the path's own time (``tau' = s``: the path
+starts from rest and gathers pace during the take-off). Velocity, acceleration and jerk follow by
+the chain rule. Before t0 the vehicle is still and level on the ground at p0 = 0. Yaw:
+``psi(t) = psi0 + Y(tau) - Y(t0)``, ``Y`` a constant turn rate (``yaw_rate_deg_s``, either way)
+plus two sinusoids, so the heading goes round the full circle.
+
+Attitude follows the thrust (differential flatness): the specific force ``f_w = a_w - g_w`` lies
+along body -z, ``b3 = -f_w / |f_w|``; ``b1 = (y_c x b3) / |y_c x b3|`` with ``y_c = [-sin psi,
+cos psi, 0]`` (so psi is the ZYX yaw), ``b2 = b3 x b1``, ``R = [b1 b2 b3]``. The body rate follows
+analytically from the jerk and the yaw rate: ``[omega]x = R^T dR/dt``, i.e. ``omega = [b3 . b2',
+b1 . b3', b2 . b1']``.
+
+Sensors
+-------
+IMU (at the body origin), sample k stamped ``t_k``: ``accel_k = q(f_k + b_a(t_k) + n_a)``,
+``gyro_k = q(w_k + b_g(t_k) + n_g)``, where ``f = R^T (a_w - g_w)`` (at rest ``[0, 0, -g]``) and
+``w`` is the body rate; with ``imu.sample: average`` (default) ``f_k, w_k`` are the means of the
+true signals over ``[t_k, t_{k+1}]`` (the interval a preintegrator applies sample k over), with
+``point`` their values at ``t_k``. ``n`` is white, sigma = density * sqrt(rate_hz) per sample and
+axis; ``b`` a random walk from ``*_bias_start`` (increment sigma = random_walk * sqrt(dt)); ``q``
+rounds to a multiple of the LSB. Jitter: the sample instants deviate from the nominal grid by
+N(0, jitter_s) (clipped to a quarter period); the stamps are the true instants (to 1 µs).
+
+GPS, a fix stamped ``t`` (its own 10 Hz grid with a random phase, to 1 µs) measures at the true
+time ``tau = t - dt`` (dt = ``time_offset_s``, positive: the GPS is late):
+``p_fix = p(tau) + R(tau) r + b_p(tau) + n``, ``v_fix = v(tau) + R(tau) (omega(tau) x r) + n_v``,
+``r`` the lever arm (body, m), ``b_p`` a 3-D random walk from 0 (``bias_random_walk`` m/sqrt(s),
+piecewise linear between 100 Hz knots), ``n`` white (sigma_h_m north and east each, sigma_v_m
+down); a share ``outlier_fraction`` of fixes jumps by ``outlier_m`` in a uniformly random
+direction. Fixes go to WGS84 with pymap3d ``ned2geodetic`` about the origin: the altitude is the
+ellipsoidal height.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from calibgraph.config import Strict, load_raw, validate
+from calibgraph.output import atomic_directory, dump_yaml
+
+LOG_START_UNIX = 1.7e9  # s: tlog record times and ROS header stamps are this + t
+ALIAS = "simulate_flight"  # the packaged config `calibgraph simulate flight` names
+TRUTH_CSV_HEADER = ("t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,bax,bay,baz,bgx,bgy,bgz,gps_bn,gps_be,gps_bd")
+GPS_BIAS_KNOT_HZ = 100.0
+_GAUSS_NODES = 5  # Gauss-Legendre nodes per IMU interval for the averages (exact to degree 9)
+
+Vec3 = tuple[float, float, float]
+
+
+# -- config ---------------------------------------------------------------------------------------
+
+
+class FlightImuConfig(Strict):
+    rate_hz: float = Field(200.0, gt=0)
+    jitter_s: float = Field(2e-5, ge=0, description="std of the sample instants about the nominal grid")
+    sample: Literal["average", "point"] = "average"
+    accel_noise_density: float = Field(2e-3, ge=0, description="m/s^2/sqrt(Hz)")
+    gyro_noise_density: float = Field(2e-4, ge=0, description="rad/s/sqrt(Hz)")
+    accel_random_walk: float = Field(3e-4, ge=0, description="m/s^2/s/sqrt(Hz) = m/s^2/sqrt(s)")
+    gyro_random_walk: float = Field(2e-5, ge=0, description="rad/s/s/sqrt(Hz) = rad/s/sqrt(s)")
+    accel_bias_start: Vec3 = (0.05, -0.04, 0.08)
+    gyro_bias_start: Vec3 = (0.003, -0.002, 0.001)
+    accel_lsb: float = Field(0.0024, ge=0, description="m/s^2; 0 = no quantisation")
+    gyro_lsb: float = Field(0.00107, ge=0, description="rad/s; 0 = no quantisation")
+
+
+class FlightGpsConfig(Strict):
+    rate_hz: float = Field(10.0, gt=0, le=100)
+    lever_arm: Vec3 = (0.10, -0.05, -0.25)
+    time_offset_s: float = Field(0.06, ge=-1.0, le=1.0)
+    sigma_h_m: float = Field(0.15, ge=0)
+    sigma_v_m: float = Field(0.3, ge=0)
+    bias_random_walk: float = Field(0.02, ge=0, description="m/sqrt(s)")
+    velocity_sigma: float = Field(0.05, ge=0, description="m/s per axis")
+    outlier_fraction: float = Field(0.005, ge=0, le=0.5)
+    outlier_m: float = Field(5.0, ge=0)
+
+
+class OriginConfig(Strict):
+    lat_deg: float = Field(47.397742, ge=-89.9, le=89.9)
+    lon_deg: float = Field(8.545594, ge=-180, le=180)
+    h_m: float = Field(488.0, ge=-500, le=10000, description="ellipsoidal height")
+
+
+class TrajectoryConfig(Strict):
+    altitude_m: float = Field(10.0, ge=0)
+    takeoff_s: float = Field(8.0, gt=0)
+    max_speed: float = Field(6.0, gt=0, le=20)
+    max_accel: float = Field(3.0, gt=0, le=6)
+    yaw_rate_deg_s: float = Field(15.0, ge=0, le=90)
+
+
+class FlightSimulateConfig(Strict):
+    simulate: Literal["flight"] = "flight"
+    seed: int = 0
+    duration_s: float = Field(120.0, gt=0)
+    still_s: float = Field(5.0, ge=0)
+    gravity: float = Field(9.80665, ge=9.7, le=9.9)
+    imu: FlightImuConfig = Field(default_factory=FlightImuConfig)
+    gps: FlightGpsConfig = Field(default_factory=FlightGpsConfig)
+    origin: OriginConfig = Field(default_factory=OriginConfig)
+    trajectory: TrajectoryConfig = Field(default_factory=TrajectoryConfig)
+    outputs: list[Literal["tlog", "bag"]] = Field(default_factory=lambda: ["tlog", "bag"])
+
+    @model_validator(mode="after")
+    def _flight_fits(self):
+        if self.still_s + self.trajectory.takeoff_s >= self.duration_s:
+            raise ValueError(f"duration_s ({self.duration_s}) must exceed still_s + trajectory.takeoff_s "
+                             f"({self.still_s + self.trajectory.takeoff_s})")
+        if abs(self.gps.time_offset_s) >= self.duration_s / 2:
+            raise ValueError("gps.time_offset_s must be well inside the flight's duration")
+        return self
+
+
+# -- the analytic path ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Sinusoids:
+    """``x(t) = sum_k amp_k sin(omega_k t + phase_k)``; ``amp`` (K, d)."""
+
+    amp: np.ndarray
+    omega: np.ndarray
+    phase: np.ndarray
+
+    def __call__(self, t: np.ndarray, n: int = 0) -> np.ndarray:
+        """The n-th time derivative at ``t`` (T,): (T, d). d^n/dt^n sin(wt + f) = w^n sin(wt + f + n pi/2)."""
+        arg = np.multiply.outer(t, self.omega) + self.phase + n * np.pi / 2
+        return (np.sin(arg) * self.omega ** n) @ self.amp
+
+    def scaled(self, factor: float) -> "Sinusoids":
+        return Sinusoids(self.amp * factor, self.omega, self.phase)
+
+
+# s(x) = 126 x^5 - 420 x^6 + 540 x^7 - 315 x^8 + 70 x^9: 0 -> 1, derivatives 1..4 zero at both ends.
+_STEP = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+_STEP_DERIVS = [_STEP.deriv(n) for n in range(4)]
+_STEP_INTEGRAL = _STEP.integ()  # from 0; 1/2 at x = 1
+
+
+def smooth_step(t: np.ndarray, t0: float, width: float, n: int = 0) -> np.ndarray:
+    """The n-th time derivative of the step from 0 (t <= t0) to 1 (t >= t0 + width)."""
+    x = (np.asarray(t, dtype=np.float64) - t0) / width
+    inside = (x > 0) & (x < 1)
+    out = np.where(x >= 1, 1.0 if n == 0 else 0.0, 0.0)
+    out[inside] = _STEP_DERIVS[n](x[inside]) / width ** n
+    return out
+
+
+@dataclass(frozen=True)
+class PathState:
+    """The truth at times ``t`` (T,): position, velocity, acceleration, jerk (world, (T, 3)),
+    R (T, 3, 3) body to world, omega (T, 3) body rate, f_b (T, 3) specific force in the body, yaw (T,)."""
+
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    jerk: np.ndarray
+    R: np.ndarray
+    omega: np.ndarray
+    f_b: np.ndarray
+    yaw: np.ndarray
+
+
+def _unit_and_rate(c: np.ndarray, c_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """u = c/|c| and du/dt = (c' - u (u . c')) / |c|."""
+    norm = np.linalg.norm(c, axis=-1, keepdims=True)
+    u = c / norm
+    return u, (c_dot - u * np.sum(u * c_dot, axis=-1, keepdims=True)) / norm
+
+
+def flat_attitude(f_w: np.ndarray, f_w_dot: np.ndarray, yaw: np.ndarray, yaw_rate: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """R (T, 3, 3) and the body rate omega (T, 3) of a vehicle whose specific force ``f_w`` (world)
+    lies along body -z, with ZYX yaw ``yaw``; ``f_w_dot`` (the jerk) and ``yaw_rate`` give omega."""
+    b3, b3_dot = _unit_and_rate(-f_w, -f_w_dot)
+    zero = np.zeros_like(yaw)
+    y_c = np.stack([-np.sin(yaw), np.cos(yaw), zero], axis=-1)
+    y_c_dot = yaw_rate[:, None] * np.stack([-np.cos(yaw), -np.sin(yaw), zero], axis=-1)
+    b1, b1_dot = _unit_and_rate(np.cross(y_c, b3), np.cross(y_c_dot, b3) + np.cross(y_c, b3_dot))
+    b2 = np.cross(b3, b1)
+    b2_dot = np.cross(b3_dot, b1) + np.cross(b3, b1_dot)
+    R = np.stack([b1, b2, b3], axis=-1)  # columns: the body axes in the world
+    omega = np.stack([np.sum(b3 * b2_dot, axis=-1), np.sum(b1 * b3_dot, axis=-1),
+                      np.sum(b2 * b1_dot, axis=-1)], axis=-1)
+    return R, omega
+
+
+@dataclass(frozen=True)
+class FlightPath:
+    """The analytic flight: see the module docstring for the formulas."""
+
+    t0: float
+    takeoff_s: float
+    p0: np.ndarray
+    climb: float
+    motion: Sinusoids  # S(t), 3-D
+    yaw0: float
+    yaw_rate: float  # rad/s, the constant part of Y
+    yaw_wave: Sinusoids  # the sinusoids of Y, 1-D
+    gravity: float
+
+    def step(self, t: np.ndarray, n: int) -> np.ndarray:
+        return smooth_step(t, self.t0, self.takeoff_s, n)
+
+    def warp(self, t: np.ndarray) -> np.ndarray:
+        """The path's own time tau(t) = t0 + integral of s from t0 to t: tau' = s, so the path starts
+        from rest and reaches its full pace when the take-off ends."""
+        t = np.asarray(t, dtype=np.float64)
+        x = np.clip((t - self.t0) / self.takeoff_s, 0.0, 1.0)
+        return self.t0 + self.takeoff_s * _STEP_INTEGRAL(x) + np.maximum(t - self.t0 - self.takeoff_s, 0.0)
+
+    def position_derivatives(self, t: np.ndarray) -> list[np.ndarray]:
+        """[p, v, a, jerk] at ``t``, by the chain rule on p = p0 - h s(t) e_z + S(tau(t)) - S(t0)
+        (tau' = s, tau'' = s', tau''' = s'')."""
+        t = np.asarray(t, dtype=np.float64)
+        s0, s1, s2, s3 = (self.step(t, n)[:, None] for n in range(4))
+        tau = self.warp(t)
+        S0, S1, S2, S3 = (self.motion(tau, n) for n in range(4))
+        ez = np.array([0.0, 0.0, self.climb])
+        p = np.where(t[:, None] <= self.t0, self.p0, self.p0 + S0 - self.motion(np.array([self.t0])) - s0 * ez)
+        v = S1 * s0 - s1 * ez
+        a = S2 * s0 ** 2 + S1 * s1 - s2 * ez
+        jerk = S3 * s0 ** 3 + 3 * S2 * s0 * s1 + S1 * s2 - s3 * ez
+        return [p, v, a, jerk]
+
+    def yaw(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """psi = psi0 + Y(tau) - Y(t0) and d psi / dt = Y'(tau) tau'."""
+        t = np.asarray(t, dtype=np.float64)
+        tau = self.warp(t)
+        Y = self.yaw_rate * (tau - self.t0) + self.yaw_wave(tau)[:, 0] - self.yaw_wave(np.array([self.t0]))[0, 0]
+        Y_dot = self.yaw_rate + self.yaw_wave(tau, 1)[:, 0]
+        return np.where(t <= self.t0, self.yaw0, self.yaw0 + Y), Y_dot * self.step(t, 0)
+
+    def state(self, t: np.ndarray) -> PathState:
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        p, v, a, jerk = self.position_derivatives(t)
+        psi, psi_dot = self.yaw(t)
+        f_w = a - np.array([0.0, 0.0, self.gravity])
+        R, omega = flat_attitude(f_w, jerk, psi, psi_dot)
+        f_b = np.einsum("nji,nj->ni", R, f_w)  # R^T (a - g)
+        return PathState(t, p, v, a, jerk, R, omega, f_b, psi)
+
+
+def random_path(rng: np.random.Generator, cfg: FlightSimulateConfig) -> FlightPath:
+    """A random flight: a figure-eight, a circle and shorter waves, scaled to the limits."""
+    tr = cfg.trajectory
+    waves: list[tuple[np.ndarray, float, float]] = []  # (amp 3-vector, omega, phase)
+
+    def horizontal(angle: float) -> np.ndarray:
+        return np.array([math.cos(angle), math.sin(angle), 0.0])
+
+    # figure-eight: u A sin(w t + f) + u_perp B sin(2 w t + 2 f)
+    w8, f8, a8 = 2 * np.pi / rng.uniform(20, 30), rng.uniform(0, 2 * np.pi), rng.uniform(0, np.pi)
+    waves += [(25.0 * horizontal(a8), w8, f8), (10.0 * horizontal(a8 + np.pi / 2), 2 * w8, 2 * f8)]
+    # a circle, turning either way
+    wc, fc, turn = 2 * np.pi / rng.uniform(35, 60), rng.uniform(0, 2 * np.pi), rng.choice([-1.0, 1.0])
+    waves += [(20.0 * horizontal(0.0), wc, fc + np.pi / 2), (20.0 * turn * horizontal(np.pi / 2), wc, fc)]
+    # shorter waves along random horizontal directions
+    for _ in range(4):
+        waves.append((rng.uniform(0.5, 1.5) * horizontal(rng.uniform(0, 2 * np.pi)),
+                      2 * np.pi / rng.uniform(4, 10), rng.uniform(0, 2 * np.pi)))
+    horiz = Sinusoids(np.array([w[0] for w in waves]), np.array([w[1] for w in waves]),
+                      np.array([w[2] for w in waves]))
+    grid = np.arange(cfg.still_s, cfg.duration_s + 0.05, 0.05)
+    speed = np.linalg.norm(horiz(grid, 1), axis=1).max()
+    accel = np.linalg.norm(horiz(grid, 2), axis=1).max()
+    horiz = horiz.scaled(min(tr.max_speed / speed, tr.max_accel / accel))
+    vert = Sinusoids(np.array([[0, 0, 1.0], [0, 0, 0.5]]), 2 * np.pi / rng.uniform(10, 25, 2),
+                     rng.uniform(0, 2 * np.pi, 2))
+    motion = Sinusoids(np.vstack([horiz.amp, vert.amp]), np.concatenate([horiz.omega, vert.omega]),
+                       np.concatenate([horiz.phase, vert.phase]))
+    yaw_wave = Sinusoids(np.array([[0.6], [0.3]]), 2 * np.pi / rng.uniform(8, 20, 2), rng.uniform(0, 2 * np.pi, 2))
+    return FlightPath(t0=cfg.still_s, takeoff_s=tr.takeoff_s, p0=np.zeros(3), climb=tr.altitude_m, motion=motion,
+                      yaw0=float(rng.uniform(-np.pi, np.pi)),
+                      yaw_rate=float(rng.choice([-1.0, 1.0]) * np.radians(tr.yaw_rate_deg_s)),
+                      yaw_wave=yaw_wave, gravity=cfg.gravity)
+
+
+# -- rotations (own helpers: a shared mistake must not pass) --------------------------------------
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """Hamilton [w, x, y, z] of rotation matrices (T, 3, 3), sign-continuous along T, w >= 0 first."""
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    tr = np.trace(R, axis1=1, axis2=2)
+    diag = np.stack([tr, R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=1)
+    which = np.argmax(diag, axis=1)
+    q = np.empty((len(R), 4))
+    for i in range(4):  # Shepperd: divide by the largest component
+        m = which == i
+        if not m.any():
+            continue
+        r = R[m]
+        if i == 0:
+            s = 2.0 * np.sqrt(1.0 + tr[m])
+            q[m] = np.stack([s / 4, (r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
+                             (r[:, 1, 0] - r[:, 0, 1]) / s], axis=1)
+        else:
+            j, k = (i % 3), ((i + 1) % 3)  # the other two axes, cyclic after axis i-1
+            a = i - 1
+            s = 2.0 * np.sqrt(1.0 + 2 * r[:, a, a] - tr[m])
+            comp = np.empty((m.sum(), 4))
+            comp[:, 0] = (r[:, k, j] - r[:, j, k]) / s
+            comp[:, 1 + a] = s / 4
+            comp[:, 1 + j] = (r[:, j, a] + r[:, a, j]) / s
+            comp[:, 1 + k] = (r[:, k, a] + r[:, a, k]) / s
+            q[m] = comp
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    if q[0, 0] < 0:
+        q[0] = -q[0]
+    flips = np.concatenate([[1.0], np.sign(np.sum(q[1:] * q[:-1], axis=1))])
+    flips[flips == 0] = 1.0
+    return q * np.cumprod(flips)[:, None]
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (T, 3, 3) of Hamilton quaternions [w, x, y, z] (T, 4)."""
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    w, x, y, z = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
+
+
+def euler_zyx(R: np.ndarray) -> np.ndarray:
+    """(T, 3) roll, pitch, yaw (rad) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    return np.stack([np.arctan2(R[:, 2, 1], R[:, 2, 2]), -np.arcsin(np.clip(R[:, 2, 0], -1, 1)),
+                     np.arctan2(R[:, 1, 0], R[:, 0, 0])], axis=1)
+
+
+# -- sensors --------------------------------------------------------------------------------------
+
+
+def imu_instants(rng: np.random.Generator, rate_hz: float, duration_s: float, jitter_s: float) -> np.ndarray:
+    """N + 1 sample instants (s, whole µs): ``k / rate + e_k``, e_k ~ N(0, jitter) clipped to a quarter
+    period, e_0 = 0. The last one only closes the last sample's interval."""
+    n = int(math.floor(duration_s * rate_hz + 1e-9)) + 1
+    e = np.clip(rng.normal(0.0, jitter_s, n + 1), -0.25 / rate_hz, 0.25 / rate_hz) if jitter_s > 0 else np.zeros(n + 1)
+    e[0] = 0.0
+    return np.round((np.arange(n + 1) / rate_hz + e) * 1e6) / 1e6
+
+
+def interval_means(path: FlightPath, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Means of the specific force f_b and the body rate over [t_k, t_{k+1}] (N = len(t) - 1),
+    by Gauss-Legendre quadrature on the analytic path."""
+    x, w = np.polynomial.legendre.leggauss(_GAUSS_NODES)
+    h = np.diff(t)
+    nodes = (t[:-1, None] + h[:, None] * (x + 1.0) / 2.0).reshape(-1)
+    st = path.state(nodes)
+    weights = (w / 2.0)[None, :, None]
+    f = np.sum(st.f_b.reshape(len(h), _GAUSS_NODES, 3) * weights, axis=1)
+    om = np.sum(st.omega.reshape(len(h), _GAUSS_NODES, 3) * weights, axis=1)
+    return f, om
+
+
+def random_walk(rng: np.random.Generator, start: Sequence[float], strength: float, dt: np.ndarray) -> np.ndarray:
+    """b_0 = start, b_{k+1} = b_k + strength sqrt(dt_k) N(0, I): (len(dt) + 1, 3)."""
+    steps = rng.normal(size=(len(dt), 3)) * (strength * np.sqrt(dt))[:, None]
+    return np.asarray(start, dtype=np.float64) + np.vstack([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
+
+
+def quantise(x: np.ndarray, lsb: float) -> np.ndarray:
+    return x if lsb <= 0 else np.round(x / lsb) * lsb
+
+
+@dataclass(frozen=True)
+class GpsBias:
+    """The GPS position bias b_p(t): a 3-D random walk from 0 at knots, piecewise linear between."""
+
+    knots_t: np.ndarray
+    knots: np.ndarray  # (K, 3)
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        return np.stack([np.interp(t, self.knots_t, self.knots[:, i]) for i in range(3)], axis=1)
+
+
+def gps_stamps(rng: np.random.Generator, rate_hz: float, duration_s: float, offset_s: float) -> np.ndarray:
+    """Fix stamps (whole µs) on the GPS's own grid, a random phase against the IMU's, kept where both
+    the stamp and the measured instant (stamp - offset) lie inside [0, duration]."""
+    phase = rng.uniform(0.0, 1.0 / rate_hz)
+    t = np.round((phase + np.arange(int(duration_s * rate_hz) + 2) / rate_hz) * 1e6) / 1e6
+    lo, hi = max(0.0, offset_s), min(duration_s, duration_s + offset_s)
+    return t[(t >= lo) & (t <= hi)]
+
+
+def ned_to_enu(x: np.ndarray) -> np.ndarray:
+    return np.column_stack([x[:, 1], x[:, 0], -x[:, 2]])
+
+
+def frd_to_flu(x: np.ndarray) -> np.ndarray:
+    return np.column_stack([x[:, 0], -x[:, 1], -x[:, 2]])
+
+
+# -- the session ----------------------------------------------------------------------------------
+
+
+@dataclass
+class TruthState:
+    """The truth at times ``t`` (T,); see :meth:`FlightSession.truth_at`."""
+
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    q: np.ndarray
+    R: np.ndarray
+    omega: np.ndarray
+    f_b: np.ndarray
+    accel_bias: np.ndarray
+    gyro_bias: np.ndarray
+    gps_bias: np.ndarray
+
+
+@dataclass
+class FlightTruth:
+    """Truth at the IMU stamps (t = imu_t) and per fix."""
+
+    t: np.ndarray  # (N,) = imu_t
+    p: np.ndarray  # (N, 3) IMU position, NED, m
+    v: np.ndarray  # (N, 3) m/s
+    q: np.ndarray  # (N, 4) body to world, [w, x, y, z]
+    omega: np.ndarray  # (N, 3) body rate at t_k (rad/s)
+    accel_bias: np.ndarray  # (N, 3) b_a(t_k)
+    gyro_bias: np.ndarray  # (N, 3) b_g(t_k)
+    gps_bias: np.ndarray  # (M, 3) b_p(gps_t - time_offset_s)
+    gps_antenna: np.ndarray  # (M, 3) p(tau) + R(tau) r, tau = gps_t - time_offset_s
+    gps_antenna_vel: np.ndarray  # (M, 3) v(tau) + R(tau) (omega(tau) x r)
+    gps_outlier: np.ndarray  # (M,) bool
+
+
+@dataclass
+class FlightSession:
+    """A simulated flight. IMU in body FRD, SI units; GPS in local NED about ``origin`` and WGS84."""
+
+    imu_t: np.ndarray  # (N,) s
+    accel: np.ndarray  # (N, 3) measured specific force, m/s^2
+    gyro: np.ndarray  # (N, 3) measured rate, rad/s
+    accel_true: np.ndarray  # (N, 3) the sample's true specific force (no bias, noise, quantisation)
+    gyro_true: np.ndarray  # (N, 3) the sample's true body rate
+    gps_t: np.ndarray  # (M,) fix stamps, s (the fix measures at gps_t - time_offset_s)
+    gps_llh: np.ndarray  # (M, 3) lat deg, lon deg, ellipsoidal height m
+    gps_ned: np.ndarray  # (M, 3) the noisy fix in local NED, m
+    gps_vel_ned: np.ndarray  # (M, 3) m/s
+    truth: FlightTruth
+    lever_arm: np.ndarray  # (3,) body FRD, m, IMU -> antenna
+    time_offset_s: float
+    origin: tuple[float, float, float]  # lat deg, lon deg, ellipsoidal height m
+    gravity: float
+    path: FlightPath
+    config: FlightSimulateConfig
+    gps_bias_fn: GpsBias = field(repr=False)  # b_p(t) at any t
+    imu_interval_end: float = 0.0  # t_N: the end of the last sample's interval
+
+    def truth_at(self, t: float | np.ndarray) -> TruthState:
+        """The truth at arbitrary times: p, v, a, R, q, omega, f_b exact from the analytic path; the
+        IMU biases linear between the IMU stamps, the GPS bias its piecewise-linear process."""
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        st = self.path.state(t)
+        tr = self.truth
+        lin = lambda b: np.stack([np.interp(t, tr.t, b[:, i]) for i in range(3)], axis=1)  # noqa: E731
+        q = matrix_to_quat(st.R)
+        near = tr.q[np.clip(np.searchsorted(tr.t, t), 0, len(tr.t) - 1)]
+        q *= np.where(np.sum(q * near, axis=1) < 0, -1.0, 1.0)[:, None]  # the sign of truth.q's
+        return TruthState(t, st.p, st.v, st.a, q, st.R, st.omega, st.f_b,
+                          lin(tr.accel_bias), lin(tr.gyro_bias), self.gps_bias_fn(t))
+
+    def antenna_at(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The antenna's true position p + R r and velocity v + R (omega x r) at times ``t``."""
+        st = self.path.state(np.atleast_1d(np.asarray(t, dtype=np.float64)))
+        r = self.lever_arm
+        return (st.p + np.einsum("nij,j->ni", st.R, r),
+                st.v + np.einsum("nij,nj->ni", st.R, np.cross(st.omega, r)))
+
+
+def simulate_flight(cfg: FlightSimulateConfig | None = None) -> FlightSession:
+    """Simulate the flight of ``cfg`` (default config if None). Deterministic in ``cfg.seed``; the
+    trajectory, the clocks, the IMU errors and the GPS errors draw from separate streams, so turning
+    a noise off leaves the rest unchanged."""
+    cfg = cfg or FlightSimulateConfig()
+    rng_path, rng_clock, rng_imu, rng_gps = (np.random.default_rng(s)
+                                            for s in np.random.SeedSequence(cfg.seed).spawn(4))
+    path = random_path(rng_path, cfg)
+    imu, gps = cfg.imu, cfg.gps
+
+    instants = imu_instants(rng_clock, imu.rate_hz, cfg.duration_s, imu.jitter_s)
+    t = instants[:-1]
+    st = path.state(t)
+    if imu.sample == "average":
+        f_true, w_true = interval_means(path, instants)
+    else:
+        f_true, w_true = st.f_b.copy(), st.omega.copy()
+    dt = np.diff(t)
+    b_a = random_walk(rng_imu, imu.accel_bias_start, imu.accel_random_walk, dt)
+    b_g = random_walk(rng_imu, imu.gyro_bias_start, imu.gyro_random_walk, dt)
+    n_a = rng_imu.normal(size=(len(t), 3)) * imu.accel_noise_density * math.sqrt(imu.rate_hz)
+    n_g = rng_imu.normal(size=(len(t), 3)) * imu.gyro_noise_density * math.sqrt(imu.rate_hz)
+    accel = quantise(f_true + b_a + n_a, imu.accel_lsb)
+    gyro = quantise(w_true + b_g + n_g, imu.gyro_lsb)
+
+    gps_t = gps_stamps(rng_clock, gps.rate_hz, cfg.duration_s, gps.time_offset_s)
+    tau = gps_t - gps.time_offset_s
+    knots_t = np.arange(int(math.ceil(cfg.duration_s * GPS_BIAS_KNOT_HZ)) + 2) / GPS_BIAS_KNOT_HZ
+    bias_fn = GpsBias(knots_t, random_walk(rng_gps, (0.0, 0.0, 0.0), gps.bias_random_walk, np.diff(knots_t)))
+    g_st = path.state(tau)
+    r = np.asarray(gps.lever_arm, dtype=np.float64)
+    antenna = g_st.p + np.einsum("nij,j->ni", g_st.R, r)
+    antenna_vel = g_st.v + np.einsum("nij,nj->ni", g_st.R, np.cross(g_st.omega, r))
+    b_p = bias_fn(tau)
+    noise = rng_gps.normal(size=(len(tau), 3)) * np.array([gps.sigma_h_m, gps.sigma_h_m, gps.sigma_v_m])
+    outlier = rng_gps.uniform(size=len(tau)) < gps.outlier_fraction
+    direction = rng_gps.normal(size=(len(tau), 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    jumps = np.where(outlier[:, None], gps.outlier_m * direction, 0.0)
+    vel_noise = rng_gps.normal(size=(len(tau), 3)) * gps.velocity_sigma
+    gps_ned = antenna + b_p + noise + jumps
+    gps_vel = antenna_vel + vel_noise
+    gps_llh = ned_to_llh(gps_ned, cfg.origin)
+
+    truth = FlightTruth(t=t, p=st.p, v=st.v, q=matrix_to_quat(st.R), omega=st.omega, accel_bias=b_a, gyro_bias=b_g,
+                        gps_bias=b_p, gps_antenna=antenna, gps_antenna_vel=antenna_vel, gps_outlier=outlier)
+    return FlightSession(imu_t=t, accel=accel, gyro=gyro, accel_true=f_true, gyro_true=w_true, gps_t=gps_t,
+                         gps_llh=gps_llh, gps_ned=gps_ned, gps_vel_ned=gps_vel, truth=truth, lever_arm=r,
+                         time_offset_s=float(gps.time_offset_s),
+                         origin=(cfg.origin.lat_deg, cfg.origin.lon_deg, cfg.origin.h_m), gravity=cfg.gravity,
+                         path=path, config=cfg, imu_interval_end=float(instants[-1]), gps_bias_fn=bias_fn)
+
+
+def ned_to_llh(ned: np.ndarray, origin: OriginConfig) -> np.ndarray:
+    """Local NED (m) about ``origin`` -> lat deg, lon deg, ellipsoidal height m (pymap3d, WGS84)."""
+    import pymap3d
+
+    lat, lon, h = pymap3d.ned2geodetic(ned[:, 0], ned[:, 1], ned[:, 2], origin.lat_deg, origin.lon_deg, origin.h_m)
+    return np.column_stack([lat, lon, h])
+
+
+def flight_stats(session: FlightSession) -> dict:
+    """Figures of the motion (for truth.yaml and the tests)."""
+    tr = session.truth
+    st = session.path.state(tr.t)
+    rpy = euler_zyx(st.R)
+    yaw = np.unwrap(rpy[:, 2])
+    return {
+        "max_speed_m_s": float(np.linalg.norm(tr.v, axis=1).max()),
+        "max_accel_m_s2": float(np.linalg.norm(st.a, axis=1).max()),
+        "max_rate_deg_s": float(np.degrees(np.linalg.norm(tr.omega, axis=1).max())),
+        "max_tilt_deg": float(np.degrees(np.arccos(np.clip(st.R[:, 2, 2], -1, 1))).max()),
+        "max_abs_roll_deg": float(np.degrees(np.abs(rpy[:, 0]).max())),
+        "max_abs_pitch_deg": float(np.degrees(np.abs(rpy[:, 1]).max())),
+        "yaw_span_deg": float(np.degrees(yaw.max() - yaw.min())),
+        "max_height_m": float(-tr.p[:, 2].min()),
+        "gps_outliers": int(tr.gps_outlier.sum()),
+    }
+
+
+# -- files ----------------------------------------------------------------------------------------
+
+
+def _usec(t: np.ndarray) -> np.ndarray:
+    return np.rint(np.asarray(t) * 1e6).astype(np.int64)
+
+
+def write_tlog(path: Path, s: FlightSession) -> int:
+    """HIGHRES_IMU per IMU sample (FRD, SI, time_usec = t) and GPS_RAW_INT per fix (time_usec = stamp),
+    each record logged at LOG_START_UNIX + its time, in time order."""
+    from calibgraph.readers.mavlink_writer import imu_messages, new_mav, write_tlog as write
+
+    mav = new_mav()
+    imu_msgs = imu_messages(mav, s.imu_t, s.accel, s.gyro, message="HIGHRES_IMU")
+    g = s.config.gps
+    lat, lon, h = _int(s.gps_llh[:, 0] * 1e7), _int(s.gps_llh[:, 1] * 1e7), _int(s.gps_llh[:, 2] * 1e3)
+    vn, ve = s.gps_vel_ned[:, 0], s.gps_vel_ned[:, 1]
+    speed = _int(np.hypot(vn, ve) * 100)
+    cog = _int(np.degrees(np.arctan2(ve, vn)) % 360.0 * 100) % 36000
+    gps_msgs = [mav.gps_raw_int_encode(int(u), 3, int(lat[i]), int(lon[i]), int(h[i]), 80, 120, int(speed[i]),
+                                       int(cog[i]), 14, int(h[i]), int(round(g.sigma_h_m * 1e3)),
+                                       int(round(g.sigma_v_m * 1e3)), int(round(g.velocity_sigma * 1e3)), 0, 0)
+                for i, u in enumerate(_usec(s.gps_t))]
+    records = [(t, 0, m) for t, m in zip(s.imu_t.tolist(), imu_msgs)] + [
+        (t, 1, m) for t, m in zip(s.gps_t.tolist(), gps_msgs)]
+    records.sort(key=lambda r: (r[0], r[1]))
+    return write(path, ((LOG_START_UNIX + t, m) for t, _, m in records), mav=mav)
+
+
+def _int(x: np.ndarray) -> np.ndarray:
+    return np.rint(x).astype(np.int64)
+
+
+def write_bag(path: Path, s: FlightSession) -> int:
+    """A ROS 1 bag (REP-103 frames): sensor_msgs/Imu on /imu/data in body FLU, sensor_msgs/NavSatFix on
+    /fix (ellipsoidal altitude, ENU covariance), geometry_msgs/TwistStamped on /fix_velocity (ENU).
+    Header stamps and receive times are LOG_START_UNIX + t."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    T = ts.types
+    start_ns = int(round(LOG_START_UNIX)) * 1_000_000_000
+    g = s.config.gps
+    imu_cfg = s.config.imu
+    acc_var = (imu_cfg.accel_noise_density ** 2 * imu_cfg.rate_hz) or 1e-12
+    gyr_var = (imu_cfg.gyro_noise_density ** 2 * imu_cfg.rate_hz) or 1e-12
+
+    def header(ns: int, frame: str):
+        stamp = T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
+
+    def v3(v) -> object:
+        return T["geometry_msgs/msg/Vector3"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+    no_orientation = np.zeros(9)
+    no_orientation[0] = -1.0  # REP 145 / sensor_msgs: orientation not provided
+    acc_cov, gyr_cov = np.diag([acc_var] * 3).reshape(-1), np.diag([gyr_var] * 3).reshape(-1)
+    pos_cov = np.diag([g.sigma_h_m ** 2, g.sigma_h_m ** 2, g.sigma_v_m ** 2]).reshape(-1)
+    acc, gyr = frd_to_flu(s.accel), frd_to_flu(s.gyro)
+    vel = ned_to_enu(s.gps_vel_ned)
+    quat = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+    records = []
+    for i, u in enumerate(_usec(s.imu_t).tolist()):
+        ns = start_ns + u * 1000
+        records.append((ns, 0, T["sensor_msgs/msg/Imu"](
+            header=header(ns, "imu_link"), orientation=quat, orientation_covariance=no_orientation,
+            angular_velocity=v3(gyr[i]), angular_velocity_covariance=gyr_cov,
+            linear_acceleration=v3(acc[i]), linear_acceleration_covariance=acc_cov)))
+    status = T["sensor_msgs/msg/NavSatStatus"](status=0, service=1)
+    zero3 = v3((0.0, 0.0, 0.0))
+    for i, u in enumerate(_usec(s.gps_t).tolist()):
+        ns = start_ns + u * 1000
+        lat, lon, h = s.gps_llh[i].tolist()
+        records.append((ns, 1, T["sensor_msgs/msg/NavSatFix"](
+            header=header(ns, "gps_antenna"), status=status, latitude=lat, longitude=lon, altitude=h,
+            position_covariance=pos_cov, position_covariance_type=2)))
+        records.append((ns, 2, T["geometry_msgs/msg/TwistStamped"](
+            header=header(ns, "enu"), twist=T["geometry_msgs/msg/Twist"](linear=v3(vel[i]), angular=zero3))))
+    records.sort(key=lambda r: (r[0], r[1]))
+    topics = (("/imu/data", "sensor_msgs/msg/Imu"), ("/fix", "sensor_msgs/msg/NavSatFix"),
+              ("/fix_velocity", "geometry_msgs/msg/TwistStamped"))
+    with Writer(path) as writer:
+        conns = [writer.add_connection(name, msgtype, typestore=ts) for name, msgtype in topics]
+        for ns, k, msg in records:
+            writer.write(conns[k], ns, ts.serialize_ros1(msg, topics[k][1]))
+    return len(records)
+
+
+def write_truth_csv(path: Path, s: FlightSession) -> int:
+    """One row per GPS stamp t: the state at t (IMU position, velocity, attitude, IMU biases) and the
+    GPS bias process b_p at t."""
+    st = s.truth_at(s.gps_t)
+    rows = np.column_stack([s.gps_t, st.p, st.v, st.q, st.accel_bias, st.gyro_bias, st.gps_bias]) + 0.0  # no -0
+    with open(path, "w", newline="", encoding="utf-8") as handle:
+        handle.write(TRUTH_CSV_HEADER + "\n")
+        writer = csv.writer(handle)
+        for row in rows:
+            writer.writerow([f"{row[0]:.6f}"] + [f"{x:.9g}" for x in row[1:]])
+    return len(rows)
+
+
+CONVENTIONS = {
+    "world": "NED (x north, y east, z down), the local tangent plane at origin (WGS84); gravity g_w = [0, 0, +g]",
+    "body": "FRD (x forward, y right, z down); the IMU is at the body origin",
+    "quaternion": "Hamilton [w, x, y, z], body to world (p_world = R p_body)",
+    "time": "seconds on the log clock = the IMU clock = the truth's time, starting at 0",
+    "accelerometer": "f_b = R^T (a_w - g_w) + b_a + n_a (at rest, level: [0, 0, -g]); multicopter: f_b is along -z",
+    "gyroscope": "omega_m = omega_b + b_g + n_g (body rate, FRD)",
+    "imu_sample": "average: sample k is the mean of the true signal over [t_k, t_k+1] (the next stamp); "
+                  "point: its value at t_k; biases at t_k; then white noise, then rounding to the LSB",
+    "imu_jitter": "the sample instants deviate from k / rate_hz by N(0, jitter_s); the stamps are the true instants",
+    "biases": "random walks: over dt the increment has sigma random_walk * sqrt(dt); IMU biases start at *_bias_start, "
+              "the GPS bias at 0",
+    "gps_fix": "a fix stamped t measures at the true time t - time_offset_s (positive: the GPS is late): "
+               "p_fix(t) = p(t - dt) + R(t - dt) lever_arm + b_p(t - dt) + n; n: sigma_h_m north and east each, "
+               "sigma_v_m down; outliers: a jump of outlier_m in a random direction",
+    "gps_velocity": "v_fix(t) = v(t - dt) + R(t - dt) (omega_b(t - dt) x lever_arm) + n_v (NED)",
+    "geodetic": "fixes converted with pymap3d.ned2geodetic about origin; the altitude is the WGS84 ellipsoidal height "
+                "(also in GPS_RAW_INT.alt, which MAVLink defines as MSL, and alt_ellipsoid)",
+    "tlog": "HIGHRES_IMU (FRD, m/s^2, rad/s, time_usec = t * 1e6) and GPS_RAW_INT (time_usec = stamp * 1e6, "
+            "fix_type 3, lat/lon 1e-7 deg, alt mm ellipsoidal, vel = horizontal speed cm/s, cog cdeg; no vertical "
+            "velocity); record times LOG_START_UNIX + t",
+    "bag": "ROS 1, REP-103: /imu/data sensor_msgs/Imu in body FLU (x forward, y left, z up: FRD with y and z "
+           "negated; at rest z reads +g), /fix sensor_msgs/NavSatFix (ellipsoidal altitude, ENU covariance), "
+           "/fix_velocity geometry_msgs/TwistStamped (ENU: east, north, up); header stamps LOG_START_UNIX + t",
+    "truth_csv": "one row per GPS stamp t: the IMU's state at t (p NED, v NED, q body to world, IMU biases) and the "
+                 "GPS bias b_p(t) (n, e, d)",
+}
+
+
+def truth_yaml(s: FlightSession) -> dict:
+    cfg = s.config
+    return {
+        "simulate": "flight",
+        "seed": cfg.seed,
+        "conventions": CONVENTIONS,
+        "log_start_unix": LOG_START_UNIX,
+        "gravity": cfg.gravity,
+        "origin": {"lat_deg": s.origin[0], "lon_deg": s.origin[1], "h_m": s.origin[2], "height": "WGS84 ellipsoidal"},
+        "lever_arm": [float(x) for x in s.lever_arm],
+        "time_offset_s": s.time_offset_s,
+        "imu": {
+            "rate_hz": cfg.imu.rate_hz, "samples": int(len(s.imu_t)), "sample": cfg.imu.sample,
+            "jitter_s": cfg.imu.jitter_s,
+            "accel_noise_sigma_per_sample": cfg.imu.accel_noise_density * math.sqrt(cfg.imu.rate_hz),
+            "gyro_noise_sigma_per_sample": cfg.imu.gyro_noise_density * math.sqrt(cfg.imu.rate_hz),
+            "accel_bias_start": list(cfg.imu.accel_bias_start), "gyro_bias_start": list(cfg.imu.gyro_bias_start),
+            "accel_bias_end": [float(x) for x in s.truth.accel_bias[-1]],
+            "gyro_bias_end": [float(x) for x in s.truth.gyro_bias[-1]],
+        },
+        "gps": {"fixes": int(len(s.gps_t)), "outliers": int(s.truth.gps_outlier.sum()),
+                "outlier_stamps": [float(x) for x in s.gps_t[s.truth.gps_outlier]]},
+        "still_s": cfg.still_s,
+        "motion": flight_stats(s),
+        "config": cfg.model_dump(mode="json"),
+    }
+
+
+def load_config(spec: str | Path = ALIAS, overrides: Sequence[str] = ()) -> FlightSimulateConfig:
+    """A config file or packaged name (``flight`` means ``simulate_flight``) with ``--set`` overrides."""
+    spec = ALIAS if str(spec) == "flight" and not Path(spec).is_file() else spec
+    raw, source = load_raw(spec, list(overrides))
+    return validate(FlightSimulateConfig, raw, str(source), overrides)  # type: ignore[return-value]
+
+
+def simulate_flight_from_config(spec: str | Path | dict, out: Path, overrides: Sequence[str] = ()) -> list[Path]:
+    """Write ``session.tlog``, ``session.bag`` (per ``outputs``), ``truth.csv`` and ``truth.yaml`` into
+    the folder ``out``, atomically. Returns the paths written."""
+    cfg = FlightSimulateConfig.model_validate(spec) if isinstance(spec, dict) else load_config(spec, overrides)
+    session = simulate_flight(cfg)
+    names = []
+    with atomic_directory(out, marker="truth.yaml") as tmp:
+        if "tlog" in cfg.outputs:
+            write_tlog(tmp / "session.tlog", session)
+            names.append("session.tlog")
+        if "bag" in cfg.outputs:
+            write_bag(tmp / "session.bag", session)
+            names.append("session.bag")
+        write_truth_csv(tmp / "truth.csv", session)
+        (tmp / "truth.yaml").write_text(dump_yaml(truth_yaml(session)), encoding="utf-8")
+        names += ["truth.csv", "truth.yaml"]
+    return [Path(out) / n for n in names]
+
+
+__all__ = ["FlightSimulateConfig", "FlightSession", "FlightTruth", "TruthState", "FlightPath", "simulate_flight",
+           "simulate_flight_from_config", "load_config", "truth_yaml", "flight_stats", "matrix_to_quat",
+           "quat_to_matrix", "LOG_START_UNIX", "TRUTH_CSV_HEADER"]
