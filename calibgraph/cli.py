@@ -36,7 +36,7 @@ def _parser() -> argparse.ArgumentParser:
 
     sim = sub.add_parser("simulate", help="write a simulated recording with known truth")
     sim.add_argument("config", nargs="?", default="simulate_imu",
-                     help="simulation config (default: simulate_imu; also simulate_mag)")
+                     help="simulation config (default: simulate_imu; also simulate_mag, simulate_flight = flight)")
     sim.add_argument("--out", "-o", required=True, type=Path, help="folder for session.tlog, session.txt, truth.yaml")
     sim.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides")
     sim.add_argument("--quiet", "-q", action="store_true")
@@ -96,7 +96,18 @@ def _cmd_run(args) -> int:
 def _cmd_simulate(args) -> int:
     from calibgraph.config import load_raw
 
+    if str(args.config) == "flight" and not Path(args.config).is_file():
+        args.config = "simulate_flight"  # `flight` alone names the pipeline config of `calibgraph run flight`
     raw, _ = load_raw(args.config, args.overrides)
+    if raw.get("simulate") == "flight":
+        from calibgraph.simulate_flight import simulate_flight_from_config
+
+        files = simulate_flight_from_config(args.config, args.out, args.overrides)
+        for f in files:
+            print(f)
+        log = next((f for f in files if f.name in ("session.tlog", "session.bag")), args.out / "session.tlog")
+        print(f"next: calibgraph run flight --input {log} --out {args.out}-out")
+        return 0
     if raw.get("simulate") == "magnetometer_session":
         from calibgraph.simulate_mag import simulate_from_config
     else:
