@@ -17,13 +17,18 @@ sending system/component:
 - DISTANCE_SENSOR (instance: ``id``): range (m) from ``current_distance`` (cm × 0.01); readings of
   UINT16_MAX (unknown) are dropped;
 - GPS_RAW_INT, GPS2_RAW (instances 0/1): gps (lat deg, lon deg, alt m above MSL) from ``lat``,
-  ``lon`` (1e-7 deg) and ``alt`` (mm); samples without a fix (``fix_type`` < 2) are dropped;
+  ``lon`` (1e-7 deg) and ``alt`` (mm), then the horizontal and vertical accuracy (m, 1-sigma) from
+  the MAVLink 2 extension fields ``h_acc``, ``v_acc`` (mm; 0 = not known, NaN) where any sample
+  has them (``eph``/``epv`` are HDOP and VDOP × 100, not metres, and are not used); samples
+  without a fix (``fix_type`` < 2) are dropped. And gps_vel (vn, ve m/s, vd NaN: the message has
+  no vertical velocity) from ``vel`` (ground speed, cm/s) and ``cog`` (course over ground, cdeg),
+  where ``fix_type`` >= 3 and both are known (not UINT16_MAX);
 - GLOBAL_POSITION_INT: position (lat deg, lon deg, alt m above MSL), the autopilot's fused estimate
   (not a receiver fix, hence not "gps");
 - ATTITUDE: attitude (roll, pitch, yaw rad).
 
 Packets lost on the link show as gaps in each sender's MAVLink sequence number; they are counted
-(``dataset.metadata["dropped"]``) and noted.
+(``dataset.metadata["dropped"]``) and noted. The body frame is FRD (``dataset.metadata["body_frame"]``).
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ import re
 import struct
 from array import array
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -99,7 +105,7 @@ _SENSORS = ("accel", "gyro", "mag")
 
 @dataclass(frozen=True)
 class _Other:
-    """How one non-IMU message type becomes a stream."""
+    """How one non-IMU message type becomes a stream (a message may give several)."""
 
     sensor: str
     instance: int | None  # fixed instance, or None to take the ``id`` field
@@ -112,24 +118,69 @@ class _Other:
     valid_field: str | None = None  # a sample counts only when this field passes ``valid``
     valid_min: int = 0
     invalid_value: int | None = None
+    # The raw ``fields`` (N, k) -> values, units, conversion, instead of ``scales`` (NaN: not known).
+    post: Callable[[np.ndarray], tuple[np.ndarray, str, str]] | None = None
+    required: int | None = None  # leading columns that must be finite (None: all)
 
 
 _PRESSURE = _Other("baro", 0, "time_boot_ms", 1e-3, ("press_abs", "temperature"), (100.0, 0.01), "Pa, degC",
                    "press_abs hPa × 100 -> Pa; temperature cdegC × 0.01 -> degC")
-_GPS = _Other("gps", 0, "time_usec", 1e-6, ("lat", "lon", "alt"), (1e-7, 1e-7, 1e-3), "deg, deg, m",
-              "lat, lon 1e-7 deg × 1e-7 -> deg; alt mm × 1e-3 -> m", valid_field="fix_type", valid_min=2)
-_OTHERS: dict[str, _Other] = {
-    "SCALED_PRESSURE": _PRESSURE,
-    "SCALED_PRESSURE2": replace(_PRESSURE, instance=1),
-    "SCALED_PRESSURE3": replace(_PRESSURE, instance=2),
-    "DISTANCE_SENSOR": _Other("range", None, "time_boot_ms", 1e-3, ("current_distance",), (0.01,), "m",
-                              "cm × 0.01 -> m", valid_field="current_distance", invalid_value=0xFFFF),
-    "GPS_RAW_INT": _GPS,
-    "GPS2_RAW": replace(_GPS, instance=1),
-    "GLOBAL_POSITION_INT": _Other("position", 0, "time_boot_ms", 1e-3, ("lat", "lon", "alt"), (1e-7, 1e-7, 1e-3),
-                                  "deg, deg, m", "lat, lon 1e-7 deg × 1e-7 -> deg; alt mm × 1e-3 -> m (fused estimate)"),
-    "ATTITUDE": _Other("attitude", 0, "time_boot_ms", 1e-3, ("roll", "pitch", "yaw"), (1.0, 1.0, 1.0), "rad", "none"),
+_UINT16_MAX = 0xFFFF
+
+
+def _gps_fix(raw: np.ndarray) -> tuple[np.ndarray, str, str]:
+    """lat, lon, alt and, where the log has them, h_acc, v_acc (mm) -> deg, deg, m, m, m."""
+    values = raw[:, :3] * np.array([1e-7, 1e-7, 1e-3])
+    conversion = "lat, lon 1e-7 deg × 1e-7 -> deg; alt mm × 1e-3 -> m"
+    accuracy = np.where(raw[:, 3:5] > 0, raw[:, 3:5] * 1e-3, np.nan)
+    if np.isnan(accuracy).all():
+        return values, "deg, deg, m", (conversion + "; no accuracy: h_acc, v_acc not sent (eph, epv are HDOP, "
+                                       "VDOP × 100, not metres: not used)")
+    return (np.column_stack([values, accuracy]), "deg, deg, m, m, m",
+            conversion + "; h_acc, v_acc mm × 1e-3 -> m (1-sigma; NaN where 0, not known; eph, epv not used)")
+
+
+def _gps_velocity(raw: np.ndarray) -> tuple[np.ndarray, str, str]:
+    """vel (cm/s), cog (cdeg) -> vn, ve (m/s) and vd NaN; NaN where either is UINT16_MAX (not known)."""
+    known = (raw[:, 0] != _UINT16_MAX) & (raw[:, 1] != _UINT16_MAX)
+    speed = np.where(known, raw[:, 0] * 0.01, np.nan)
+    course = np.radians(raw[:, 1] * 0.01)
+    values = np.column_stack([speed * np.cos(course), speed * np.sin(course), np.full(len(raw), np.nan)])
+    return values, "m/s", ("vel cm/s × 0.01 -> m/s, cog cdeg × 0.01 -> deg; vn = vel cos(cog), ve = vel sin(cog) "
+                           "(NED); vd NaN: not in the message")
+
+
+_GPS = _Other("gps", 0, "time_usec", 1e-6, ("lat", "lon", "alt", "h_acc", "v_acc"), (), "", "",
+              valid_field="fix_type", valid_min=2, post=_gps_fix, required=3)
+_GPS_VEL = _Other("gps_vel", 0, "time_usec", 1e-6, ("vel", "cog"), (), "", "", valid_field="fix_type", valid_min=3,
+                  post=_gps_velocity, required=2)
+_OTHERS: dict[str, tuple[_Other, ...]] = {
+    "SCALED_PRESSURE": (_PRESSURE,),
+    "SCALED_PRESSURE2": (replace(_PRESSURE, instance=1),),
+    "SCALED_PRESSURE3": (replace(_PRESSURE, instance=2),),
+    "DISTANCE_SENSOR": (_Other("range", None, "time_boot_ms", 1e-3, ("current_distance",), (0.01,), "m",
+                               "cm × 0.01 -> m", valid_field="current_distance", invalid_value=0xFFFF),),
+    "GPS_RAW_INT": (_GPS, _GPS_VEL),
+    "GPS2_RAW": (replace(_GPS, instance=1), replace(_GPS_VEL, instance=1)),
+    "GLOBAL_POSITION_INT": (_Other("position", 0, "time_boot_ms", 1e-3, ("lat", "lon", "alt"), (1e-7, 1e-7, 1e-3),
+                                   "deg, deg, m",
+                                   "lat, lon 1e-7 deg × 1e-7 -> deg; alt mm × 1e-3 -> m (fused estimate)"),),
+    "ATTITUDE": (_Other("attitude", 0, "time_boot_ms", 1e-3, ("roll", "pitch", "yaw"), (1.0, 1.0, 1.0), "rad",
+                        "none"),),
 }
+
+
+@lru_cache(maxsize=None)
+def _message_fields(name: str) -> tuple[str, ...]:
+    """The fields kept of a message: those of all its streams and their validity fields."""
+    out: list[str] = []
+    for kind in _OTHERS[name]:
+        for f in (*kind.fields, *((kind.valid_field,) if kind.valid_field else ())):
+            if f not in out:
+                out.append(f)
+    return tuple(out)
+
+
 @lru_cache(maxsize=1)
 def _decode_ids() -> frozenset:
     """Ids of the messages decoded (the rest are only checked and counted): needs the dialect."""
@@ -166,7 +217,6 @@ class _Scan:
     rows: dict[_Key, array] = field(default_factory=dict)
     other_times: dict[_Key, array] = field(default_factory=dict)  # the _OTHERS messages
     other_rows: dict[_Key, array] = field(default_factory=dict)
-    invalid: Counter[_Key] = field(default_factory=Counter)  # samples without a fix, unknown distance
     last_seq: dict[tuple[int, int], int] = field(default_factory=dict)  # (sysid, compid) -> sequence
     lost: Counter[tuple[int, int]] = field(default_factory=Counter)  # packets missing from each sender
     found: Counter[str] = field(default_factory=Counter)  # message name -> valid records
@@ -299,19 +349,14 @@ def _count_sequence(scan: _Scan, data: bytes, at: int) -> None:
 
 def _add_other(scan: _Scan, msg: Any) -> None:
     name = msg.get_type()
-    kind = _OTHERS[name]
+    kind = _OTHERS[name][0]  # the streams of one message share its time and instance
     scan.found[name] += 1
     instance = kind.instance if kind.instance is not None else int(msg.id)
     key = (name, instance, msg.get_srcSystem(), msg.get_srcComponent())
     if key not in scan.other_times:
         scan.other_times[key], scan.other_rows[key] = array("d"), array("d")
-    if kind.valid_field is not None:
-        value = getattr(msg, kind.valid_field)
-        if value < kind.valid_min or value == kind.invalid_value:
-            scan.invalid[key] += 1
-            return
     scan.other_times[key].append(getattr(msg, kind.time_field) * kind.time_scale)
-    scan.other_rows[key].extend([getattr(msg, f) for f in kind.fields])
+    scan.other_rows[key].extend([getattr(msg, f) for f in _message_fields(name)])
 
 
 def _add_imu(scan: _Scan, msg: Any) -> None:
@@ -379,24 +424,39 @@ def _other_streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
     streams: list[Stream] = []
     for key, source in _sources(scan.other_times, _OTHERS):
         name, instance = key[0], key[1]
-        kind = _OTHERS[name]
-        label = f"{kind.sensor}[{instance}] from {source}"
-        if scan.invalid[key]:
-            what = "without a fix" if kind.valid_field == "fix_type" else f"with {kind.valid_field} unknown"
-            notes.append(f"{path}: {label}: dropped {scan.invalid[key]} samples {what}")
-        t = np.asarray(scan.other_times[key], dtype=np.float64)
-        if not len(t):
-            continue
-        rows = np.asarray(scan.other_rows[key], dtype=np.float64).reshape(len(t), len(kind.fields))
-        keep = _increasing(t) & np.isfinite(rows).all(axis=1)
-        if not keep.any():
-            continue
-        dropped = int(len(t) - keep.sum())
-        if dropped:
-            notes.append(f"{path}: {label}: dropped {dropped} of {len(t)} samples whose {kind.time_field} did not "
-                         "increase or whose value was not finite")
-        values = rows[keep] * np.asarray(kind.scales)
-        streams.append(Stream(kind.sensor, instance, t[keep], values, kind.units, source, path, kind.conversion))
+        columns = _message_fields(name)
+        t_all = np.asarray(scan.other_times[key], dtype=np.float64)
+        rows_all = np.asarray(scan.other_rows[key], dtype=np.float64).reshape(len(t_all), len(columns))
+        for kind in _OTHERS[name]:
+            label = f"{kind.sensor}[{instance}] from {source}"
+            t, rows = t_all, rows_all
+            if kind.valid_field is not None:
+                value = rows[:, columns.index(kind.valid_field)]
+                valid = (value >= kind.valid_min) & (value != (kind.invalid_value if kind.invalid_value is not None
+                                                                else np.nan))
+                if (~valid).any():
+                    if kind.valid_field == "fix_type":
+                        what = "without a fix" if kind.valid_min <= 2 else "without a 3D fix"
+                    else:
+                        what = f"with {kind.valid_field} unknown"
+                    notes.append(f"{path}: {label}: dropped {int((~valid).sum())} samples {what}")
+                t, rows = t[valid], rows[valid]
+            if not len(t):
+                continue
+            raw = rows[:, [columns.index(f) for f in kind.fields]]
+            if kind.post is not None:
+                values, units, conversion = kind.post(raw)
+            else:
+                values, units, conversion = raw * np.asarray(kind.scales), kind.units, kind.conversion
+            checked = values if kind.required is None else values[:, : kind.required]
+            keep = _increasing(t) & np.isfinite(checked).all(axis=1)
+            if not keep.any():
+                continue
+            dropped = int(len(t) - keep.sum())
+            if dropped:
+                notes.append(f"{path}: {label}: dropped {dropped} of {len(t)} samples whose {kind.time_field} did "
+                             "not increase or whose value was not finite (or not known)")
+            streams.append(Stream(kind.sensor, instance, t[keep], values[keep], units, source, path, conversion))
     return streams
 
 
@@ -458,7 +518,7 @@ def read_tlog(path: Path) -> Dataset:
     streams = _streams(path, scan, notes) + _other_streams(path, scan, notes)
     dataset = Dataset(streams=streams, inputs=[InputFile.of(path, "tlog")], notes=notes)
     dataset.__dict__.setdefault("metadata", {}).update(  # until Dataset has a ``metadata`` field
-        {"format": "tlog", "dropped": lost, "senders": sorted(scan.last_seq)})
+        {"format": "tlog", "dropped": lost, "senders": sorted(scan.last_seq), "body_frame": "FRD"})
     return dataset
 
 

@@ -163,3 +163,44 @@ def test_gps_velocity_needs_a_valid_3d_fix() -> None:
     assert (gps.sensor, vel.sensor) == ("gps", "gps_vel")
     assert len(gps.t_us) == 4 and np.isnan(gps.values[1, 3])  # eph 0: not known
     np.testing.assert_array_equal(vel.t_us, [400_000, 800_000])  # 2D fix, velocity not valid: left out
+
+
+# -- tlog: GPS_RAW_INT velocity and accuracy ------------------------------------------------------
+
+
+def _gps_tlog(path: Path, h_acc: int, v_acc: int) -> Path:
+    from calibgraph.readers.mavlink_writer import new_mav, write_tlog
+
+    mav, records = new_mav(), []
+    for i in range(20):
+        fix = 2 if i < 2 else 3
+        vel = 0xFFFF if i == 5 else 500  # 5 m/s, unknown once
+        records.append((1.7e9 + 0.2 * i, mav.gps_raw_int_encode(200_000 * i, fix, 473565765, 85189121, 428924, 90,
+                                                                120, vel, 13500, 12, 0, h_acc, v_acc)))
+    write_tlog(path, records, mav=mav)
+    return path
+
+
+def test_tlog_gps_velocity_from_speed_and_course(tmp_path: Path) -> None:
+    from calibgraph.readers.tlog import read_tlog
+
+    ds = read_tlog(_gps_tlog(tmp_path / "gps.tlog", 1500, 2500))
+    vel = ds.get("gps_vel")
+    assert vel.source == "GPS_RAW_INT" and vel.units == "m/s" and vel.count == 17  # 2D fix twice, vel unknown once
+    np.testing.assert_allclose(vel.values[:, :2], np.tile([-5.0 * np.sqrt(0.5), 5.0 * np.sqrt(0.5)], (17, 1)),
+                               atol=1e-12)  # course 135 deg: south-east
+    assert np.isnan(vel.values[:, 2]).all() and "vd NaN" in vel.conversion
+    notes = "\n".join(ds.notes)
+    assert "gps_vel[0] from GPS_RAW_INT: dropped 2 samples without a 3D fix" in notes
+    gps = ds.get("gps")
+    assert gps.count == 20 and gps.units == "deg, deg, m, m, m"
+    np.testing.assert_allclose(gps.values[0, 3:], [1.5, 2.5])  # h_acc, v_acc mm -> m
+    assert ds.metadata["body_frame"] == "FRD"
+
+
+def test_tlog_eph_is_not_an_accuracy(tmp_path: Path) -> None:
+    from calibgraph.readers.tlog import read_tlog
+
+    gps = read_tlog(_gps_tlog(tmp_path / "gps.tlog", 0, 0)).get("gps")
+    assert gps.units == "deg, deg, m" and gps.values.shape == (20, 3)  # eph/epv (DOP × 100) are not metres
+    assert "eph, epv are HDOP, VDOP × 100, not metres" in gps.conversion
