@@ -32,6 +32,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                      help="override a config key, e.g. --set static.init_duration=50 (repeatable)")
     run.add_argument("--reference", type=Path, help="an earlier calibration.yaml to compare with in the table")
+    run.add_argument("--prior", action="append", default=[], metavar="NAME=PATH",
+                     help="an earlier result to start from, e.g. imu=DIR/calibration.yaml (repeatable)")
     run.add_argument("--quiet", "-q", action="store_true", help="print only the result table")
 
     sim = sub.add_parser("simulate", help="write a simulated recording with known truth")
@@ -87,7 +89,7 @@ def _cmd_run(args) -> int:
     from calibgraph.runner import InputSpec, run
 
     ctx, pipeline = run(args.config, [InputSpec.parse(s) for s in args.input], args.out, args.overrides,
-                        args.reference, with_pipeline=True)
+                        args.reference, with_pipeline=True, priors=args.prior)
     print(pipeline.summary(ctx))
     print(f"results: {args.out / 'calibration.yaml'}   report: {args.out / 'report.html'}")
     return 0

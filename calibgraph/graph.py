@@ -75,21 +75,71 @@ class Graph:
 
 
 class Covariances:
-    """Marginal covariances from a solve's final linearisation, computed once for all keys."""
+    """Marginal covariances of every variable from a solve's final linearisation.
 
-    def __init__(self, result: SolveResult):
+    The linear graph is eliminated by QR (square-root information, so the conditioning is that of
+    the Jacobian, not of its square) in a COLAMD order with the constants (``last``) eliminated
+    last, and the covariance blocks on the filled pattern of ``R`` are recovered from the Bayes net
+    by back-substitution (Kaess and Dellaert, "Covariance recovery from a square root information
+    matrix for data association", RAS 2009): for each conditional ``R x_F + S x_S = d``, in
+    reverse order, ``Σ_FS = -R⁻¹ S Σ_SS`` and ``Σ_FF = R⁻¹ (R⁻ᵀ - S Σ_SF)``. The cost is linear
+    in the number of variables for a trajectory; GTSAM's ``Marginals`` (Cholesky) fails on the
+    flight graph's dynamic range (bias random walks against metre-level GPS).
+    """
+
+    def __init__(self, result: SolveResult, last: list[int] = ()):
+        linear, values = result.linearized, result.values
+        tangent = values.localCoordinates(values)
+        self._dims = {key: tangent.at(key).size for key in values.keys()}
+        last = [k for k in last if k in self._dims]
         try:
-            self._marginals = gtsam.Marginals(result.linearized, result.values)
+            ordering = (gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(linear, gtsam.KeyVector(last))
+                        if last else gtsam.Ordering.ColamdGaussianFactorGraph(linear))
+            net = linear.eliminateSequential(ordering, gtsam.EliminateQR)
         except RuntimeError as exc:
-            raise ObservabilityError(f"the graph is not determined by the data ({exc}); the log lacks motion or "
-                                     "absolute measurements for some state") from None
+            raise ObservabilityError(f"the graph is not determined by the data ({_short(exc)}); the log lacks "
+                                     "motion or absolute measurements for some state") from None
+        self._blocks: dict[tuple[int, int], np.ndarray] = {}
+        for i in reversed(range(net.size())):
+            self._recover(net.at(i))
+
+    def _recover(self, cond) -> None:
+        keys = list(cond.keys())
+        frontal, parents = keys[0], keys[1:]
+        R = np.asarray(cond.R())
+        model = cond.get_model()
+        if model is not None and not model.isUnit():
+            w = 1.0 / np.asarray(model.sigmas())
+            R = w[:, None] * R
+        if not np.all(np.abs(np.diag(R)) > 0):
+            raise ObservabilityError(f"variable {gtsam.DefaultKeyFormatter(frontal)} is not determined by the data")
+        Rinv = np.linalg.solve(R, np.eye(len(R)))
+        if not parents:
+            self._blocks[(frontal, frontal)] = Rinv @ Rinv.T
+            return
+        S = np.asarray(cond.S())
+        if model is not None and not model.isUnit():
+            S = w[:, None] * S
+        sizes = [self._dims[k] for k in parents]
+        cols = np.cumsum([0] + sizes)
+        sigma_ss = np.block([[self._block(a, b) for b in parents] for a in parents])
+        sigma_fs = -Rinv @ S @ sigma_ss
+        sigma_ff = Rinv @ (Rinv.T - S @ sigma_fs.T)
+        self._blocks[(frontal, frontal)] = 0.5 * (sigma_ff + sigma_ff.T)
+        for j, key in enumerate(parents):
+            self._blocks[(frontal, key)] = sigma_fs[:, cols[j]:cols[j + 1]]
+
+    def _block(self, a: int, b: int) -> np.ndarray:
+        if (a, b) in self._blocks:
+            return self._blocks[(a, b)]
+        if (b, a) in self._blocks:
+            return self._blocks[(b, a)].T
+        raise KeyError((a, b))
 
     def of(self, key: int) -> np.ndarray:
-        try:
-            cov = np.asarray(self._marginals.marginalCovariance(key))
-        except RuntimeError as exc:
-            raise ObservabilityError(f"variable {gtsam.DefaultKeyFormatter(key)} is not determined by the data "
-                                     f"({exc})") from None
+        cov = self._blocks.get((key, key))
+        if cov is None:
+            raise ObservabilityError(f"variable {gtsam.DefaultKeyFormatter(key)} is not in the graph")
         if not np.all(np.isfinite(cov)):
             raise ObservabilityError(f"variable {gtsam.DefaultKeyFormatter(key)}: covariance is not finite")
         return cov
@@ -98,5 +148,11 @@ class Covariances:
         return np.sqrt(np.clip(np.diag(self.of(key)), 0.0, None))
 
     def joint(self, keys: list[int]) -> np.ndarray:
-        """The joint marginal covariance of several variables, in the order given."""
-        return np.asarray(self._marginals.jointMarginalCovariance(gtsam.KeyVector(keys)).fullMatrix())
+        """The joint covariance of variables whose pairs lie on the recovered pattern (the
+        constants eliminated last always do)."""
+        return np.block([[self._block(a, b) for b in keys] for a in keys])
+
+
+def _short(exc: Exception) -> str:
+    text = " ".join(str(exc).split())
+    return text.split(" Thrown when")[0]

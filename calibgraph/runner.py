@@ -67,6 +67,28 @@ def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str]) -> 
     return dataset
 
 
+PRIOR_NAMES = {"flight": ("imu",)}  # pipeline -> the --prior names it takes
+
+
+def parse_priors(priors: Sequence[str], pipeline) -> dict[str, Path]:
+    """``NAME=PATH`` items: each a readable file, each name one the pipeline takes, none twice."""
+    allowed = PRIOR_NAMES.get(pipeline.name, ())
+    out: dict[str, Path] = {}
+    for item in priors:
+        name, sep, path = item.partition("=")
+        if not sep or not path:
+            raise CalibgraphError(f"--prior {item}: give NAME=PATH, e.g. --prior imu=DIR/calibration.yaml")
+        if name not in allowed:
+            raise CalibgraphError(f"--prior {item}: pipeline '{pipeline.name}' takes "
+                                  f"{', '.join(allowed) if allowed else 'no priors'}")
+        if name in out:
+            raise CalibgraphError(f"--prior {name}= given twice ({out[name]} and {path}); pass one")
+        if not Path(path).is_file():
+            raise InputError(path, "prior calibration not found", hint="pass a calibration.yaml written by calibgraph")
+        out[name] = Path(path)
+    return out
+
+
 def load_reference(path: Path | None) -> dict | None:
     if path is None:
         return None
@@ -86,17 +108,19 @@ def run(
     overrides: Sequence[str] = (),
     reference: Path | None = None,
     with_pipeline: bool = False,
+    priors: Sequence[str] = (),
 ):
     """Run a pipeline; returns the context (and the pipeline, if ``with_pipeline``)."""
     pipeline, cfg, source = load_config(config, overrides)
     ref = load_reference(reference)
+    prior_paths = parse_priors(priors, pipeline)
     dataset = read_inputs(inputs, cfg, pipeline.sensors)
     out = Path(out)
     for f in dataset.inputs:
         if out.absolute() == f.path.absolute() or out.absolute() in f.path.absolute().parents:
             raise CalibgraphError(f"--out {out}: holds the input {f.path}; choose another folder, inputs are never modified")
     with atomic_directory(out) as tmp:
-        ctx = Context(config=cfg, config_source=source, dataset=dataset, out=tmp, reference=ref)
+        ctx = Context(config=cfg, config_source=source, dataset=dataset, out=tmp, reference=ref, priors=prior_paths)
         pipeline.run(ctx)
     ctx.out = out
     return (ctx, pipeline) if with_pipeline else ctx

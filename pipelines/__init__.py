@@ -11,10 +11,11 @@ from calibgraph.pipelines.base import Context, Pipeline
 
 
 def available_pipelines() -> dict[str, Pipeline]:
+    from calibgraph.pipelines.flight import PIPELINE as flight
     from calibgraph.pipelines.imu_intrinsics import PIPELINE as imu_intrinsics
     from calibgraph.pipelines.magnetometer import PIPELINE as magnetometer
 
-    return {p.name: p for p in (imu_intrinsics, magnetometer)}
+    return {p.name: p for p in (imu_intrinsics, magnetometer, flight)}
 
 
 def get_pipeline(name: object, source: str) -> Pipeline:

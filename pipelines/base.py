@@ -33,6 +33,7 @@ class Context:
     results: dict[str, Any] = field(default_factory=dict)
     report: list[ReportSection] = field(default_factory=list)
     reference: dict | None = None  # an earlier calibration to compare with (--reference)
+    priors: dict[str, Path] = field(default_factory=dict)  # --prior NAME=PATH: earlier results to start from
 
 
 class Stage(Protocol):

@@ -1,0 +1,231 @@
+"""Flight calibration: one graph per flight log with the trajectory, IMU preintegration, bias
+random walks and GPS (antenna lever arm, time offset, receiver bias).
+
+Accelerometer ``a_m = a + b_a + n_a`` and gyroscope ``ω_m = ω + b_g + n_g`` (after the bench
+calibration ``T K (raw - b)``), each bias a random walk ``ḃ = n_b``; GPS
+``p_gps(t + δt) = p + R r_gps + b_p + n`` with ``ḃ_p = n_p``. The stages: the measurements in the
+graph's frames (:mod:`.stages.flight_data`), start values from the data
+(:mod:`.stages.flight_init`), the graph and its solve (:mod:`.stages.flight_graph`), the results
+files (:mod:`.stages.flight_results`) and the report (:mod:`.stages.flight_report`). Config:
+``configs/flight.yaml`` documents every key.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Literal, Union
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from calibgraph.config import GravityLocation, RobustConfig, SolverConfig, Strict, check_gravity, gravity_value
+from calibgraph.pipelines.base import Context, Pipeline
+from calibgraph.pipelines.imu_intrinsics import InputConfig, ReportConfig
+from calibgraph.pipelines.stages import flight_data, flight_graph, flight_init, flight_results
+from calibgraph.pipelines.stages.results import write_calibration
+
+log = logging.getLogger("calibgraph")
+
+MODEL_TEXT = (
+    "States at keyframes: pose (body FRD in NED), velocity (NED), IMU bias; between keyframes GTSAM's IMU "
+    "preintegration of the calibrated readings (a_m = a + b_a + n_a, w_m = w + b_g + n_g), the biases random walks "
+    "(between-factors). GPS: a fix stamped t measures the antenna at true time t - time_offset, "
+    "p_gps = p + R r_gps + b_p + n, with the lever arm r_gps in the body frame and the receiver bias b_p a random "
+    "walk; GPS velocity v_gps = v + R (w x r_gps) + n at the same time. sigma: 1-sigma from the marginal covariance."
+)
+FRAMES = ("world NED (north, east, down, metres) from the origin, a geodetic point on WGS84 (the first GPS fix); "
+          "body FRD (forward, right, down); quaternions Hamilton [w, x, y, z], body to world; time in seconds on the "
+          "log's clock")
+
+Auto = Union[Literal["auto"], bool]
+
+
+class KeyframeConfig(Strict):
+    rate_hz: float = Field(10.0, gt=0, le=200)
+
+
+class StillConfig(Strict):
+    window_s: float = Field(0.5, gt=0)
+    accel_std: float = Field(0.15, gt=0)
+    gyro_std: float = Field(0.02, gt=0)
+    min_duration_s: float = Field(1.0, gt=0)
+
+
+class ImuConfig(Strict):
+    accel_noise_density: float = Field(2.0e-3, gt=0)
+    gyro_noise_density: float = Field(2.0e-4, gt=0)
+    accel_random_walk: float = Field(3.0e-4, gt=0)
+    gyro_random_walk: float = Field(2.0e-5, gt=0)
+    accel_bias_sigma: float = Field(0.5, gt=0)
+    gyro_bias_sigma: float = Field(0.05, gt=0)
+    body_frame: Literal["auto", "FRD", "FLU"] = "auto"
+    still: StillConfig = Field(default_factory=StillConfig)
+
+
+class LeverArmConfig(Strict):
+    estimate: Auto = "auto"
+    prior: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
+    prior_sigma_m: float = Field(0.5, gt=0)
+    max_sigma_m: float = Field(0.05, gt=0)
+
+
+class TimeOffsetConfig(Strict):
+    estimate: Auto = "auto"
+    prior_s: float = 0.0
+    prior_sigma_s: float = Field(0.2, gt=0)
+    max_sigma_s: float = Field(0.02, gt=0)
+
+
+class GpsBiasConfig(Strict):
+    model: Literal["random_walk", "none"] = "random_walk"
+    random_walk: float = Field(0.02, gt=0)
+
+
+def _sigma(value):
+    if value != "auto" and not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
+        raise ValueError("must be 'auto' (the receiver's own accuracy where the log has it) or a number > 0 (m)")
+    return value
+
+
+class GpsConfig(Strict):
+    sigma_h_m: Union[Literal["auto"], float] = "auto"
+    sigma_v_m: Union[Literal["auto"], float] = "auto"
+    default_sigma_h_m: float = Field(1.0, gt=0)
+    default_sigma_v_m: float = Field(2.0, gt=0)
+    velocity: Auto = "auto"
+    velocity_sigma: float = Field(0.2, gt=0)
+    robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="huber", k=2.0))
+    min_fixes: int = Field(10, ge=2)
+    lever_arm: LeverArmConfig = Field(default_factory=LeverArmConfig)
+    time_offset: TimeOffsetConfig = Field(default_factory=TimeOffsetConfig)
+    bias: GpsBiasConfig = Field(default_factory=GpsBiasConfig)
+
+    _s = field_validator("sigma_h_m", "sigma_v_m")(classmethod(lambda cls, v: _sigma(v)))
+
+
+class FlightConfig(Strict):
+    pipeline: Literal["flight"]
+    gravity: Union[float, GravityLocation] = 9.80665
+    input: InputConfig = Field(default_factory=InputConfig)
+    keyframes: KeyframeConfig = Field(default_factory=KeyframeConfig)
+    imu: ImuConfig = Field(default_factory=ImuConfig)
+    gps: GpsConfig = Field(default_factory=GpsConfig)
+    solver: SolverConfig = Field(default_factory=lambda: SolverConfig(max_iterations=50, relative_tolerance=1e-6))
+    report: ReportConfig = Field(default_factory=ReportConfig)
+
+    _check_gravity = field_validator("gravity", mode="before")(classmethod(lambda cls, v: check_gravity(v)))
+
+
+class DataStage:
+    name = "flight data"
+
+    def run(self, ctx: Context) -> None:
+        cfg: FlightConfig = ctx.config  # type: ignore[assignment]
+        prior = ctx.priors.get("imu")
+        if prior is not None:
+            calibration = flight_data.ImuCalibration.load(prior)
+        else:
+            calibration = flight_data.ImuCalibration()
+            log.warning("calibgraph: warning: no bench calibration of the IMU (--prior imu=DIR/calibration.yaml): "
+                        "the readings are used as logged (identity T K, zero b)")
+        data = flight_data.prepare(
+            ctx.dataset, gravity=gravity_value(cfg.gravity), body_frame=cfg.imu.body_frame, calibration=calibration,
+            sigma_h=cfg.gps.sigma_h_m, sigma_v=cfg.gps.sigma_v_m,
+            default_sigma=(cfg.gps.default_sigma_h_m, cfg.gps.default_sigma_v_m), use_velocity=cfg.gps.velocity,
+            min_fixes=cfg.gps.min_fixes)
+        flight_data.require_motion(data)
+        for note in data.notes:
+            log.info("  %s", note)
+        ctx.dataset.notes.extend(data.notes)
+        ctx.results["flight_data"] = data
+
+
+class InitStage:
+    name = "start values"
+
+    def run(self, ctx: Context) -> None:
+        cfg: FlightConfig = ctx.config  # type: ignore[assignment]
+        data = ctx.results["flight_data"]
+        attitude = next((s for s in ctx.dataset.streams if s.sensor == "attitude" and s.count), None)
+        start = flight_init.initialise(data, rate_hz=cfg.keyframes.rate_hz, still_cfg=cfg.imu.still,
+                                       attitude_stream=attitude)
+        log.info("  %d keyframes over %.1f s; yaw from %s", len(start.keyframes),
+                 start.keyframes[-1] - start.keyframes[0], start.yaw_source)
+        ctx.dataset.notes.extend(start.notes)
+        ctx.results["flight_start"] = start
+
+
+class SolveStage:
+    name = "flight graph"
+
+    def run(self, ctx: Context) -> None:
+        ctx.results["flight_solution"] = flight_graph.solve(ctx.results["flight_data"], ctx.results["flight_start"],
+                                                            ctx.config)
+
+
+class ResultsStage:
+    name = "results"
+
+    def run(self, ctx: Context) -> None:
+        cfg: FlightConfig = ctx.config  # type: ignore[assignment]
+        data, start, sol = ctx.results["flight_data"], ctx.results["flight_start"], ctx.results["flight_solution"]
+        st = flight_results.states(sol, data)
+        flight_results.write_states(ctx.out, st)
+        section = flight_results.flight_section(sol, data, st, start, cfg)
+        ctx.results["flight_states"] = st
+        ctx.results["flight"] = section
+        write_calibration(ctx, MODEL_TEXT, FRAMES, {"flight": section})
+
+
+class ReportStage:
+    name = "report"
+
+    def run(self, ctx: Context) -> None:
+        if not ctx.config.report.plots:
+            return
+        from calibgraph.pipelines.stages import flight_report
+
+        flight_report.write(ctx)
+
+
+def _fmt(values, sigmas, unit: str, digits: int = 3) -> tuple[str, str]:
+    return (" ".join(f"{v:+.{digits}f}" for v in values) + f" {unit}",
+            " ".join(f"{s:.{digits}f}" for s in sigmas))
+
+
+def summary(ctx: Context) -> str:
+    f = ctx.results["flight"]
+    g, imu = f["gps"], f["imu"]
+    rows = [
+        ("GPS lever arm (body FRD)",) + _fmt(g["lever_arm"], g["lever_arm_sigma"], "m"),
+        ("GPS time offset", f"{g['time_offset_s'] * 1e3:+.1f} ms", f"{g['time_offset_sigma_s'] * 1e3:.1f}"),
+        ("GPS bias at the end (NED)",) + _fmt(g["bias_end"], g["bias_end_sigma"], "m", 2),
+        ("accelerometer bias at start",) + _fmt(imu["accel_bias_start"], imu["accel_bias_sigma"], "m/s^2", 4),
+        ("gyroscope bias at start",) + _fmt(np.degrees(imu["gyro_bias_start"]), np.degrees(imu["gyro_bias_sigma"]),
+                                            "deg/s", 4),
+    ]
+    from calibgraph.pipelines.stages.results import text_table
+
+    lines = [f"flight: {f['duration_s']:.1f} s, {f['keyframes']} keyframes, {g['fixes']} GPS fixes "
+             f"({g['outliers']} outliers), {'converged' if f['converged'] else 'NOT converged'} in "
+             f"{f['iterations']} iterations"]
+    lines += text_table("parameter", rows, False)
+    lines.append("GPS residual RMS (N, E, D): " + " ".join(f"{x:.3f}" for x in g["residual_rms_m"]) + " m")
+    for name in ("lever_arm", "time_offset"):
+        if f"{name}_note" in g:
+            lines.append(f"{name.replace('_', ' ')}: {g[f'{name}_note']}")
+    ref = f.get("reference")
+    if ref:
+        lines.append(f"against the autopilot's estimate ({ref['source']}): horizontal RMS {ref['horizontal_rms_m']:.2f} m, "
+                     f"vertical RMS {ref['vertical_rms_m']:.2f} m ({ref['note']})")
+    return "\n".join(lines)
+
+
+PIPELINE = Pipeline(
+    name="flight",
+    description="trajectory, IMU biases, GPS lever arm, time offset and bias from a flight log",
+    config_model=FlightConfig,
+    stages=(DataStage(), InitStage(), SolveStage(), ResultsStage(), ReportStage()),
+    sensors=("accel", "gyro", "gps", "gps_vel", "odometry", "mag", "baro", "range", "attitude", "reference"),
+    summary=summary,
+)

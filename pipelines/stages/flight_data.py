@@ -1,0 +1,259 @@
+"""The flight's measurements in the graph's frames: IMU (body FRD, SI, bench calibration applied),
+GPS fixes and velocities (local NED from the first fix), and what was dropped on the way.
+
+Readers give each stream in the log's own convention; here ROS's REP-103 body frame (FLU, x
+forward, y left, z up) becomes FRD by ``(x, -y, -z)``, and the bench calibration of the IMU
+pipeline (``--prior imu=DIR/calibration.yaml``), ``T K (raw - b)``, is applied to each reading.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from calibgraph.dataset import Dataset, Stream
+from calibgraph.errors import CalibgraphError, InputError
+from calibgraph.geodesy import Origin
+
+log = logging.getLogger("calibgraph")
+
+FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+@dataclass
+class ImuCalibration:
+    """``T K (raw - b)`` per sensor, and the 1-sigma of the calibrated bias it implies (SI)."""
+
+    accel_TK: np.ndarray = field(default_factory=lambda: np.eye(3))
+    accel_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    gyro_TK: np.ndarray = field(default_factory=lambda: np.eye(3))
+    gyro_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    accel_bias_sigma: np.ndarray | None = None
+    gyro_bias_sigma: np.ndarray | None = None
+    source: str = "identity (no --prior imu=...)"
+
+    @classmethod
+    def load(cls, path: Path) -> "ImuCalibration":
+        try:
+            data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        except (OSError, yaml.YAMLError) as exc:
+            raise InputError(path, f"IMU calibration cannot be read ({exc})",
+                             hint="pass the calibration.yaml written by `calibgraph run imu_intrinsics`") from None
+        if not isinstance(data, dict) or "accelerometer" not in data:
+            raise InputError(path, "not an IMU calibration: no 'accelerometer' section",
+                             hint="pass the calibration.yaml written by `calibgraph run imu_intrinsics`")
+        out = cls(source=str(path))
+        for name, attr in (("accelerometer", "accel"), ("gyroscope", "gyro")):
+            sec = data.get(name)
+            if sec is None:
+                continue
+            try:
+                T, K, b = np.asarray(sec["T"], float), np.asarray(sec["K"], float), np.asarray(sec["b"], float)
+                sigma_b = np.asarray(sec.get("sigma", {}).get("b", np.zeros(3)), float)
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(path, f"{name}: T, K and b are needed ({exc})") from None
+            if T.shape != (3, 3) or K.shape != (3,) or b.shape != (3,):
+                raise InputError(path, f"{name}: T must be 3x3, K and b 3 numbers")
+            TK = T @ np.diag(K)
+            setattr(out, f"{attr}_TK", TK)
+            setattr(out, f"{attr}_b", b)
+            setattr(out, f"{attr}_bias_sigma", np.sqrt(np.diag(TK @ np.diag(sigma_b ** 2) @ TK.T)))
+        return out
+
+    def apply(self, accel: np.ndarray, gyro: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (accel - self.accel_b) @ self.accel_TK.T, (gyro - self.gyro_b) @ self.gyro_TK.T
+
+
+@dataclass
+class FlightData:
+    t: np.ndarray  # IMU sample times (s, log clock)
+    accel: np.ndarray  # (N, 3) specific force, body FRD, m/s^2
+    gyro: np.ndarray  # (N, 3) rate, body FRD, rad/s
+    gps_t: np.ndarray
+    gps_ned: np.ndarray  # (M, 3) fix, local NED m
+    gps_sigma: np.ndarray  # (M, 3) 1-sigma north, east, down m
+    origin: Origin
+    gps_vel_t: np.ndarray | None = None
+    gps_vel: np.ndarray | None = None  # (K, 3) NED m/s; NaN where not given
+    odom_t: np.ndarray | None = None
+    odom_vel: np.ndarray | None = None  # (L, 3) body FRD m/s
+    reference: Stream | None = None  # the autopilot's own estimate, for comparison
+    gravity: float = 9.80665
+    calibration: ImuCalibration = field(default_factory=ImuCalibration)
+    streams: dict[str, str] = field(default_factory=dict)  # sensor -> the stream used
+    dropped: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def imu_rate_hz(self) -> float:
+        return float(1.0 / np.median(np.diff(self.t)))
+
+    def imu_at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Accelerometer and gyroscope linearly interpolated at times ``t``."""
+        t = np.atleast_1d(t)
+        a = np.column_stack([np.interp(t, self.t, self.accel[:, i]) for i in range(3)])
+        g = np.column_stack([np.interp(t, self.t, self.gyro[:, i]) for i in range(3)])
+        return a, g
+
+
+def _pick(dataset: Dataset, sensor: str) -> Stream | None:
+    """The stream of ``sensor`` to use: the highest-rate one (readers name the selection rules)."""
+    found = [s for s in dataset.streams if s.sensor == sensor and s.count]
+    if not found:
+        return None
+    best = getattr(dataset, "best", None)
+    if callable(best):
+        picked = best(sensor)
+        return picked[0] if isinstance(picked, tuple) else picked
+    return max(found, key=lambda s: (s.count / max(s.t[-1] - s.t[0], 1e-9), -s.instance))
+
+
+def _body_frame(dataset: Dataset, setting: str) -> str:
+    if setting != "auto":
+        return setting
+    frame = dataset.metadata.get("body_frame")
+    if frame:
+        return str(frame).upper()
+    fmt = str(dataset.metadata.get("format", ""))
+    return "FLU" if fmt == "rosbag" or any(f.format == "rosbag" for f in dataset.inputs) else "FRD"
+
+
+def _finite_rows(t: np.ndarray, values: np.ndarray, cols: int | None = None) -> np.ndarray:
+    check = values if cols is None else values[:, :cols]
+    return np.isfinite(t) & np.isfinite(check).all(axis=1)
+
+
+def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: ImuCalibration,
+            sigma_h: float | str, sigma_v: float | str, default_sigma: tuple[float, float],
+            use_velocity: bool | str, min_fixes: int) -> FlightData:
+    """Select, convert and clean the streams the flight graph uses."""
+    files = ", ".join(str(f.path) for f in dataset.inputs) or "the input"
+    accel, gyro = _pick(dataset, "accel"), _pick(dataset, "gyro")
+    if accel is None or gyro is None:
+        raise InputError(files, "no IMU: the flight graph needs accelerometer and gyroscope streams "
+                         f"(found: {', '.join(dataset.sensors()) or 'nothing'})",
+                         hint="check the log with `calibgraph inspect`")
+    for s, unit in ((accel, "m/s^2"), (gyro, "rad/s")):
+        if s.units != unit and calibration.source.startswith("identity"):
+            raise InputError(s.path, f"{s.sensor} is in {s.units}, not {unit}",
+                             hint="pass the bench calibration with --prior imu=DIR/calibration.yaml")
+    gps = _pick(dataset, "gps")
+    if gps is None:
+        raise InputError(files, "no GPS fixes: the flight graph needs an absolute sensor "
+                         f"(found: {', '.join(dataset.sensors()) or 'nothing'})",
+                         hint="a log with GPS (vehicle_gps_position, GPS_RAW_INT, NavSatFix, GPS)")
+    notes: list[str] = []
+    dropped: dict[str, int] = {}
+
+    # IMU: the gyroscope's clock, the accelerometer interpolated onto it (same clock, one log).
+    t = gyro.t
+    ok = _finite_rows(t, gyro.values[:, :3])
+    dropped["imu_nan"] = int((~ok).sum())
+    t, w = t[ok], gyro.values[ok, :3]
+    a_ok = _finite_rows(accel.t, accel.values[:, :3])
+    ta, a = accel.t[a_ok], accel.values[a_ok, :3]
+    inside = (t >= ta[0]) & (t <= ta[-1])
+    t, w = t[inside], w[inside]
+    if len(t) < 10:
+        raise InputError(gyro.path, "fewer than 10 IMU samples where accelerometer and gyroscope overlap")
+    a = np.column_stack([np.interp(t, ta, a[:, i]) for i in range(3)])
+    frame = _body_frame(dataset, body_frame)
+    if frame == "FLU":
+        a, w = a @ FLU_TO_FRD, w @ FLU_TO_FRD
+        notes.append("IMU in ROS's FLU body frame (REP 103) turned into FRD: (x, -y, -z)")
+    a, w = calibration.apply(a, w)
+    steps = np.diff(t)
+    median = float(np.median(steps))
+    gaps = steps > max(5 * median, 0.05)
+    if gaps.any():
+        dropped["imu_gaps"] = int(gaps.sum())
+        notes.append(f"IMU: {int(gaps.sum())} gaps longer than {max(5 * median, 0.05):.3g} s "
+                     f"(longest {steps.max():.3g} s); the motion across them is interpolated")
+    if steps.max() > 1.0:
+        raise InputError(gyro.path, f"the IMU stops for {steps.max():.1f} s at t = {t[np.argmax(steps)]:.1f} s",
+                         hint="crop the log around the gap with input.start / input.end")
+    rate = 1.0 / median
+    if rate < 50:
+        notes.append(f"IMU logged at {rate:.0f} Hz: preintegration over {median * 1e3:.0f} ms steps loses fast "
+                     "motion; log it faster where the autopilot allows (PX4: SDLOG_PROFILE high rate)")
+    norm = np.linalg.norm(a, axis=1)
+    if not 0.5 * gravity < float(np.median(norm)) < 2.0 * gravity:
+        raise InputError(accel.path, f"the accelerometer's median norm is {np.median(norm):.3g}, not near "
+                         f"gravity ({gravity:.3g} m/s^2)",
+                         hint="pass the bench calibration of a raw IMU with --prior imu=DIR/calibration.yaml")
+
+    # GPS: fixes in local NED from the first fix; accuracy from the receiver where it says.
+    llh = gps.values[:, :3]
+    ok = _finite_rows(gps.t, llh) & (np.abs(llh[:, 0]) <= 90) & (np.abs(llh[:, 1]) <= 180) & ~(
+        (llh[:, 0] == 0) & (llh[:, 1] == 0))
+    dropped["gps_invalid"] = int((~ok).sum())
+    gt, llh = gps.t[ok], llh[ok]
+    acc = gps.values[ok, 3:5] if gps.values.shape[1] >= 5 else np.full((len(gt), 2), np.nan)
+    span = (gt >= t[0]) & (gt <= t[-1])
+    dropped["gps_outside_imu"] = int((~span).sum())
+    gt, llh, acc = gt[span], llh[span], acc[span]
+    if len(gt) < min_fixes:
+        raise InputError(gps.path, f"only {len(gt)} GPS fixes within the IMU's time span (need {min_fixes})",
+                         hint="a log with a GPS fix during the flight; check the fix type with `calibgraph inspect`")
+    origin = Origin(float(llh[0, 0]), float(llh[0, 1]), float(llh[0, 2]))
+    ned = origin.to_ned(llh)
+    sig = np.empty((len(gt), 3))
+    for cols, setting, column, default in (((0, 1), sigma_h, 0, default_sigma[0]), ((2,), sigma_v, 1, default_sigma[1])):
+        if setting == "auto":
+            given = acc[:, column]
+            good = np.isfinite(given) & (given > 0) & (given < 100)
+            value = np.where(good, given, default)
+            if good.any():
+                notes.append(f"GPS {'horizontal' if column == 0 else 'vertical'} sigma from the receiver's "
+                             f"accuracy (median {np.median(given[good]):.2f} m)")
+        else:
+            value = np.full(len(gt), float(setting))
+        for c in cols:
+            sig[:, c] = value
+    jumps = np.linalg.norm(np.diff(ned, axis=0), axis=1) / np.maximum(np.diff(gt), 1e-3)
+    if (jumps > 100).any():
+        notes.append(f"GPS: {int((jumps > 100).sum())} jumps faster than 100 m/s between fixes (outliers: the "
+                     "robust kernel weighs them down)")
+
+    data = FlightData(t=t, accel=a, gyro=w, gps_t=gt, gps_ned=ned, gps_sigma=sig, origin=origin, gravity=gravity,
+                      calibration=calibration, dropped=dropped, notes=notes)
+    data.streams = {"accel": f"{accel.sensor}[{accel.instance}] {accel.source}",
+                    "gyro": f"{gyro.sensor}[{gyro.instance}] {gyro.source}",
+                    "gps": f"{gps.sensor}[{gps.instance}] {gps.source}"}
+
+    vel = _pick(dataset, "gps_vel")
+    if vel is not None and use_velocity is not False:
+        ok = _finite_rows(vel.t, vel.values, 2) & (vel.t >= t[0]) & (vel.t <= t[-1])
+        v = vel.values[ok, :3].copy()
+        if frame == "FLU" and "ENU" in vel.conversion.upper() and "NED" not in vel.conversion.upper():
+            v = np.column_stack([v[:, 1], v[:, 0], -v[:, 2]])
+        data.gps_vel_t, data.gps_vel = vel.t[ok], v
+        data.streams["gps_vel"] = f"{vel.sensor}[{vel.instance}] {vel.source}"
+    elif use_velocity is True:
+        raise InputError(files, "gps.velocity is true but the log has no GPS velocity stream",
+                         hint="set gps.velocity: auto")
+    odom = _pick(dataset, "odometry")
+    if odom is not None:
+        ok = _finite_rows(odom.t, odom.values, 3) & (odom.t >= t[0]) & (odom.t <= t[-1])
+        data.odom_t, data.odom_vel = odom.t[ok], odom.values[ok, :3]
+        data.streams["odometry"] = f"{odom.sensor}[{odom.instance}] {odom.source}"
+    data.reference = _pick(dataset, "reference")
+    for what, n in dropped.items():
+        if n:
+            log.info("flight data: dropped %d (%s)", n, what.replace("_", " "))
+    return data
+
+
+def require_motion(data: FlightData) -> None:
+    """A log where the vehicle never moves determines no trajectory calibration: say so."""
+    extent = np.ptp(data.gps_ned, axis=0)
+    rate = np.linalg.norm(data.gyro - np.median(data.gyro, axis=0), axis=1)
+    if np.hypot(extent[0], extent[1]) < 2.0 and np.percentile(rate, 95) < 0.05:
+        raise CalibgraphError(
+            f"the vehicle never moves in this log (GPS spans {np.hypot(extent[0], extent[1]):.1f} m, the body turns "
+            "under 3 deg/s): a flight calibration needs motion; use `calibgraph run imu_intrinsics` for a bench "
+            "session")

@@ -1,0 +1,219 @@
+"""The flight graph: keyframe states linked by GTSAM's IMU preintegration, bias random walks,
+GPS position and velocity factors with the antenna lever arm, time offset and receiver bias.
+
+States at each keyframe ``k``: pose ``x_k`` (Pose3, body FRD in NED), velocity ``v_k`` (NED),
+IMU bias ``b_k`` (accelerometer and gyroscope, ``imuBias.ConstantBias``). Constants: the lever
+arm ``l0`` (body frame), the GPS time offset ``d0``. Per GPS fix ``j``: the receiver's position
+bias ``g_j``. Factors:
+
+- ``ImuFactor(x_k, v_k, x_k+1, v_k+1, b_k)`` on the readings preintegrated between keyframes
+  (Forster et al., "On-Manifold Preintegration for Real-Time Visual-Inertial Odometry", TRO 2017),
+  each reading held over its segment at its value interpolated to the segment's midpoint;
+- ``BetweenFactorConstantBias(b_k, b_k+1)``: ``ḃ = n_b``, sigma ``q sqrt(Δt)``;
+- :class:`~calibgraph.factors.gps_position.GpsPositionFactor` at each fix (robust kernel),
+  ``BetweenFactorPoint3(g_j, g_j+1)`` for the receiver bias random walk;
+- :class:`~calibgraph.factors.gps_velocity.GpsVelocityFactor` where the receiver gives velocity;
+- priors: the first IMU bias, the lever arm and time offset (their config priors). The receiver
+  bias at the first fix is zero by definition: a constant receiver error and the track's absolute
+  position are one unknown, so the track is given in the receiver's frame at its first fix (its
+  absolute error, which no flight observes, is the receiver's datasheet accuracy).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, D, G, L, V, X
+
+from calibgraph.factors.gps_position import GpsPositionFactor, Slot, measurement_data
+from calibgraph.factors.gps_velocity import GpsVelocityFactor
+from calibgraph.graph import Covariances, Graph
+from calibgraph.pipelines.stages.flight_data import FlightData
+from calibgraph.pipelines.stages.flight_init import Start
+from calibgraph.solver import SolveResult
+
+log = logging.getLogger("calibgraph")
+
+LEVER, OFFSET = L(0), D(0)
+
+
+@dataclass
+class Free:
+    lever_arm: bool = True
+    time_offset: bool = True
+
+
+@dataclass
+class FlightSolution:
+    graph: Graph
+    result: SolveResult
+    covariances: Covariances
+    free: Free
+    keyframes: np.ndarray
+    fix_keyframe: np.ndarray
+    held: dict[str, str] = field(default_factory=dict)  # parameter -> why it was held at its prior
+    first_sigma: dict[str, np.ndarray] = field(default_factory=dict)  # sigmas before a hold
+
+
+def preintegrate(data: FlightData, keyframes: np.ndarray, params: gtsam.PreintegrationParams,
+                 bias: gtsam.imuBias.ConstantBias) -> list[gtsam.PreintegratedImuMeasurements]:
+    """One preintegration per keyframe interval; segment boundaries are the IMU sample times and
+    the keyframe times, each segment integrates the readings interpolated at its midpoint."""
+    bounds = np.unique(np.r_[data.t[(data.t > keyframes[0]) & (data.t < keyframes[-1])], keyframes])
+    mid = 0.5 * (bounds[1:] + bounds[:-1])
+    acc, gyr = data.imu_at(mid)
+    dts = np.diff(bounds)
+    cut = np.searchsorted(bounds, keyframes)
+    pims = []
+    for k in range(len(keyframes) - 1):
+        pim = gtsam.PreintegratedImuMeasurements(params, bias)
+        for s in range(cut[k], cut[k + 1]):
+            pim.integrateMeasurement(acc[s], gyr[s], dts[s])
+        pims.append(pim)
+    return pims
+
+
+class FlightGraphBuilder:
+    """Builds the graph from the data, its start values and the config; rebuilds it with some
+    constants held (observability) without preintegrating again."""
+
+    def __init__(self, data: FlightData, start: Start, cfg):
+        self.data, self.start, self.cfg = data, start, cfg
+        imu = cfg.imu
+        params = gtsam.PreintegrationParams.MakeSharedD(data.gravity)
+        params.setAccelerometerCovariance(np.eye(3) * imu.accel_noise_density ** 2)
+        params.setGyroscopeCovariance(np.eye(3) * imu.gyro_noise_density ** 2)
+        params.setIntegrationCovariance(np.eye(3) * 1e-8)
+        self.bias0 = gtsam.imuBias.ConstantBias(start.accel_bias, start.gyro_bias)
+        log.info("  preintegrating %d IMU samples over %d keyframes", len(data.t), len(start.keyframes))
+        self.pims = preintegrate(data, start.keyframes, params, self.bias0)
+        kt = start.keyframes
+        a, w = data.imu_at(kt)
+        self.f_k = a - start.accel_bias
+        self.w_k = w - start.gyro_bias
+
+    def build(self, free: Free, values: gtsam.Values | None = None) -> Graph:
+        data, start, cfg = self.data, self.start, self.cfg
+        kt = start.keyframes
+        graph = Graph()
+        n = len(kt)
+        for k in range(n):
+            if values is not None:
+                graph.insert(X(k), values.atPose3(X(k)))
+                graph.insert(V(k), values.atVector(V(k)))
+                graph.insert(B(k), values.atConstantBias(B(k)))
+            else:
+                graph.insert(X(k), gtsam.Pose3(gtsam.Rot3(start.R[k]), start.p[k]))
+                graph.insert(V(k), start.v[k].copy())
+                graph.insert(B(k), self.bias0)
+        imu = cfg.imu
+        sa = data.calibration.accel_bias_sigma if data.calibration.accel_bias_sigma is not None else None
+        sg = data.calibration.gyro_bias_sigma if data.calibration.gyro_bias_sigma is not None else None
+        sa = np.full(3, imu.accel_bias_sigma) if sa is None else np.maximum(sa, 1e-4)
+        sg = np.full(3, imu.gyro_bias_sigma) if sg is None else np.maximum(sg, 1e-5)
+        graph.add("prior", gtsam.PriorFactorConstantBias(B(0), gtsam.imuBias.ConstantBias(),
+                                                         gtsam.noiseModel.Diagonal.Sigmas(np.r_[sa, sg])))
+        graph.add("prior", gtsam.PriorFactorPose3(X(0), gtsam.Pose3(gtsam.Rot3(start.R[0]), start.p[0]),
+                                                  gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.ones(3), 1e3 * np.ones(3)])))
+        for k in range(n - 1):
+            graph.add("imu", gtsam.ImuFactor(X(k), V(k), X(k + 1), V(k + 1), B(k), self.pims[k]))
+            dt = kt[k + 1] - kt[k]
+            sig = np.r_[np.full(3, imu.accel_random_walk), np.full(3, imu.gyro_random_walk)] * np.sqrt(dt)
+            graph.add("bias_walk", gtsam.BetweenFactorConstantBias(
+                B(k), B(k + 1), gtsam.imuBias.ConstantBias(), gtsam.noiseModel.Diagonal.Sigmas(sig)))
+
+        gcfg = cfg.gps
+        lever_prior = np.asarray(gcfg.lever_arm.prior, float)
+        if free.lever_arm:
+            graph.insert(LEVER, values.atVector(LEVER) if values is not None and values.exists(LEVER) else lever_prior)
+            graph.add("prior", gtsam.PriorFactorPoint3(LEVER, lever_prior,
+                                                       gtsam.noiseModel.Isotropic.Sigma(3, gcfg.lever_arm.prior_sigma_m)))
+        if free.time_offset:
+            d0 = np.array([gcfg.time_offset.prior_s])
+            graph.insert(OFFSET, values.atVector(OFFSET) if values is not None and values.exists(OFFSET) else d0)
+            graph.add("prior", gtsam.PriorFactorVector(OFFSET, d0, gtsam.noiseModel.Isotropic.Sigma(
+                1, gcfg.time_offset.prior_sigma_s)))
+        lever = Slot.of(LEVER if free.lever_arm else None, lever_prior)
+        offset = Slot.of(OFFSET if free.time_offset else None, [gcfg.time_offset.prior_s])
+        use_bias = gcfg.bias.model == "random_walk"
+        kernel = gcfg.robust
+        for j, (tj, z) in enumerate(zip(data.gps_t, data.gps_ned)):
+            k = int(start.fix_keyframe[j])
+            if use_bias and j > 0:  # b_0 = 0: the track is in the receiver's frame at the first fix
+                graph.insert(G(j), values.atVector(G(j)) if values is not None else np.zeros(3))
+                sigma = gcfg.bias.random_walk * np.sqrt(max(tj - data.gps_t[j - 1], 1e-3))
+                noise = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
+                graph.add("gps_bias_walk", gtsam.PriorFactorPoint3(G(1), np.zeros(3), noise) if j == 1 else
+                          gtsam.BetweenFactorPoint3(G(j - 1), G(j), np.zeros(3), noise))
+            bias = Slot.of(G(j) if use_bias and j > 0 else None, np.zeros(3))
+            noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(data.gps_sigma[j].copy()), kernel)
+            md = measurement_data(z, self.w_k[k], self.f_k[k], tj - kt[k], data.gravity)
+            graph.add("gps", GpsPositionFactor(X(k), V(k), lever, offset, bias, md, noise).gtsam_factor())
+        if data.gps_vel is not None:
+            tol = 0.5 / cfg.keyframes.rate_hz
+            for tj, z in zip(data.gps_vel_t, data.gps_vel):
+                k = int(np.argmin(np.abs(kt - tj)))
+                if abs(kt[k] - tj) > tol:
+                    continue
+                sig = np.full(3, gcfg.velocity_sigma)
+                zz = z.copy()
+                missing = ~np.isfinite(zz)
+                zz[missing], sig[missing] = 0.0, 1e4
+                noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(sig), kernel)
+                md = measurement_data(zz, self.w_k[k], self.f_k[k], tj - kt[k], data.gravity)
+                graph.add("gps_velocity", GpsVelocityFactor(X(k), V(k), lever, offset, md, noise).gtsam_factor())
+        return graph
+
+
+def _robust(noise, kernel):
+    if kernel.kernel == "none":
+        return noise
+    est = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy,
+           "tukey": gtsam.noiseModel.mEstimator.Tukey,
+           "geman_mcclure": gtsam.noiseModel.mEstimator.GemanMcClure}[kernel.kernel]
+    return gtsam.noiseModel.Robust.Create(est.Create(kernel.k), noise)
+
+
+def _wanted(setting) -> bool:
+    return setting is not False
+
+
+def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
+    """Solve; where the flight leaves the lever arm or the time offset undetermined (sigma above
+    its ``max_sigma``) and the config says ``auto``, hold it at its prior and solve again."""
+    builder = FlightGraphBuilder(data, start, cfg)
+    gcfg = cfg.gps
+    free = Free(_wanted(gcfg.lever_arm.estimate), _wanted(gcfg.time_offset.estimate))
+    graph = builder.build(free)
+    log.info("  graph: %d keyframes, %d factors (%s)", len(start.keyframes), graph.graph.size(),
+             ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
+    result = graph.solve(max_iterations=cfg.solver.max_iterations, relative_tolerance=cfg.solver.relative_tolerance,
+                         label="flight graph")
+    cov = Covariances(result, last=[LEVER, OFFSET])
+    held: dict[str, str] = {}
+    first: dict[str, np.ndarray] = {}
+    if free.lever_arm:
+        s = cov.sigma(LEVER)
+        first["lever_arm"] = s
+        if gcfg.lever_arm.estimate == "auto" and s.max() > gcfg.lever_arm.max_sigma_m:
+            held["lever_arm"] = (f"not observable in this flight (sigma {np.array2string(s, precision=3)} m above "
+                                 f"{gcfg.lever_arm.max_sigma_m:g} m: too few turns and accelerations); held at its prior")
+    if free.time_offset:
+        s = cov.sigma(OFFSET)
+        first["time_offset"] = s
+        if gcfg.time_offset.estimate == "auto" and s.max() > gcfg.time_offset.max_sigma_s:
+            held["time_offset"] = (f"not observable in this flight (sigma {s[0]:.3g} s above "
+                                   f"{gcfg.time_offset.max_sigma_s:g} s: too little speed and acceleration); held at "
+                                   "its prior")
+    if held:
+        for name, why in held.items():
+            log.warning("calibgraph: warning: gps.%s %s", name, why)
+        free = Free(free.lever_arm and "lever_arm" not in held, free.time_offset and "time_offset" not in held)
+        graph = builder.build(free, result.values)
+        result = graph.solve(max_iterations=cfg.solver.max_iterations,
+                             relative_tolerance=cfg.solver.relative_tolerance, label="flight graph, held")
+        cov = Covariances(result, last=[LEVER, OFFSET])
+    return FlightSolution(graph, result, cov, free, start.keyframes, start.fix_keyframe, held, first)
