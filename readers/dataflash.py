@@ -8,30 +8,40 @@ pymavlink's ``DFReader.FORMAT_TO_STRUCT`` (whose table this module uses).
 
 Messages read (instance: the ``I``/``Instance`` field, else the digit of IMU2, MAG3, BAR2, GPS2, ...):
 
-=========  ========  ===================================================================
-message    sensor    values (units)
-=========  ========  ===================================================================
-IMU        accel     AccX, AccY, AccZ (m/s^2), time TimeUS
-           gyro      GyrX, GyrY, GyrZ (rad/s)
-ACC, GYR   accel,    AccX.. (m/s^2) / GyrX.. (rad/s), time SampleUS (when the sensor sampled),
-           gyro      TimeUS where SampleUS is absent or 0 (ACC1.. / GYR1.. in old logs)
-ISBH+ISBD  accel,    the raw batch sampler (INS_LOG_BAT_*): ISBH gives type (0 accel, 1 gyro),
-           gyro      instance, multiplier ``mul``, ``smp_cnt``, SampleUS of the first sample and
-                     ``smp_rate``; each ISBD carries 32 x, y, z int16 samples, value = x / mul,
-                     sample k at SampleUS + k / smp_rate
-MAG        mag       MagX, MagY, MagZ: milligauss × 1e-3 -> gauss
-BARO       baro      Press (Pa), Temp (degC; centi-degrees × 0.01 where stored as integers)
-GPS        gps       Lat, Lng (deg), Alt (m above MSL); samples with Status < 2 (no fix) dropped
-RFND       range     Dist (m); stored as uint16 hundredths (format ``C``) in current firmware,
-                     integer cm in some older ones (FMTU units, else cm assumed for integers);
-                     old logs' Dist1/Dist2 become instances 0 and 1
-ATT        attitude  Roll, Pitch, Yaw: deg -> rad
-GRXH+GRXS  gnss_raw  one row per satellite measurement (u-blox RXM-RAWX, GPS_RAW_DATA=1), see
-                     :data:`GNSS_RAW_COLUMNS`; all rows of one epoch share its time
-PARM       --        Name, Value: ``dataset.metadata["parameters"]`` (the last value of each)
-=========  ========  ===================================================================
+=========  =========  ===================================================================
+message    sensor     values (units)
+=========  =========  ===================================================================
+IMU        accel      AccX, AccY, AccZ (m/s^2), time TimeUS
+           gyro       GyrX, GyrY, GyrZ (rad/s)
+ACC, GYR   accel,     AccX.. (m/s^2) / GyrX.. (rad/s), time SampleUS (when the sensor sampled),
+           gyro       TimeUS where SampleUS is absent or 0 (ACC1.. / GYR1.. in old logs)
+ISBH+ISBD  accel,     the raw batch sampler (INS_LOG_BAT_*): ISBH gives type (0 accel, 1 gyro),
+           gyro       instance, multiplier ``mul``, ``smp_cnt``, SampleUS of the first sample and
+                      ``smp_rate``; each ISBD carries 32 x, y, z int16 samples, value = x / mul,
+                      sample k at SampleUS + k / smp_rate
+MAG        mag        MagX, MagY, MagZ: milligauss × 1e-3 -> gauss
+BARO       baro       Press (Pa), Temp (degC; centi-degrees × 0.01 where stored as integers)
+GPS        gps        Lat, Lng (deg), Alt (m above MSL); samples with Status < 2 (no fix) dropped;
+(+GPA)                then HAcc, VAcc (m, 1-sigma; NaN where 0) of the GPA record logged with it
+                      (same instance and TimeUS) when the log has GPA records
+           gps_vel    vn = Spd cos(GCrs), ve = Spd sin(GCrs), vd = VZ (m/s, NED: ArduPilot logs
+                      AP_GPS ``velocity().z``, positive down); vd NaN where GPA.VV is 0; samples
+                      with Status < 3 (no 3D fix) dropped
+RFND       range      Dist (m); stored as uint16 hundredths (format ``C``) in current firmware,
+                      integer cm in some older ones (FMTU units, else cm assumed for integers);
+                      old logs' Dist1/Dist2 become instances 0 and 1
+ATT        attitude   Roll, Pitch, Yaw: deg -> rad
+XKF1,      reference  PN, PE, PD (m), VN, VE, VD (m/s): the EKF's own track (EKF3; NKF1: EKF2), NED
+NKF1                  from the EKF origin; instance: the core ``C``. The origin (first ORGN of Type 0:
+                      lat, lon deg, alt m) goes to ``dataset.metadata["reference_origin"]``
+GRXH+GRXS  gnss_raw   one row per satellite measurement (u-blox RXM-RAWX, GPS_RAW_DATA=1), see
+                      :data:`GNSS_RAW_COLUMNS`; all rows of one epoch share its time
+PARM       --         Name, Value: ``dataset.metadata["parameters"]`` (the last value of each)
+=========  =========  ===================================================================
 
-Columns: baro is (pressure Pa, temperature degC); gps is (lat deg, lon deg, alt m). Time is the
+Columns: baro is (pressure Pa, temperature degC); gps is (lat deg, lon deg, alt m) and, with GPA,
+(horizontal, vertical accuracy m); gps_vel is (vn, ve, vd m/s); reference is (PN, PE, PD m, VN,
+VE, VD m/s). The body frame is FRD (``dataset.metadata["body_frame"]``). Time is the
 boot clock, TimeUS (µs; TimeMS in very old logs) -> s. Where FMTU gives a multiplier for an
 integer field that its format character does not already scale, it is applied.
 
@@ -350,16 +360,93 @@ def _baro(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
     return out
 
 
-def _gps(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
+def _matched(rec: np.ndarray, fmt: _Format, rows: np.ndarray, instance: int, other: tuple[np.ndarray, _Format] | None,
+             names: tuple[str, ...], units: _Units) -> np.ndarray | None:
+    """Columns ``names`` of the ``other`` records (GPA) logged with each of ``rec[rows]`` (GPS): the
+    same instance and TimeUS; NaN where none was. None when ``other`` holds no record of ``instance``."""
+    if other is None or not len(other[0]) or "TimeUS" not in other[1].columns or "TimeUS" not in fmt.columns:
+        return None
+    orec, ofmt = other
+    mine = next((m for i, m in _instances(orec, ofmt) if i == instance), None)
+    if mine is None or not mine.any():
+        return None
+    keys = orec["TimeUS"][mine].astype(np.int64)
+    cols = np.column_stack([_column(orec[mine], ofmt, n, units)[0] for n in names])
+    order = np.argsort(keys, kind="stable")
+    keys, cols = keys[order], cols[order]
+    want = rec["TimeUS"][rows].astype(np.int64)
+    at = np.clip(np.searchsorted(keys, want), 0, len(keys) - 1)
+    out = cols[at].copy()
+    out[keys[at] != want] = np.nan
+    return out
+
+
+def _gps(rec: np.ndarray, fmt: _Format, units: _Units, gpa: tuple[np.ndarray, _Format] | None = None) -> list[RawStream]:
+    """gps (and its accuracy from the GPA record logged with it) and gps_vel."""
     time_field, t = _time(rec, fmt)
     lat, f_lat = _column(rec, fmt, "Lat", units, int_default=1e-7)
     lng, _ = _column(rec, fmt, "Lng", units, int_default=1e-7)
     alt, f_alt = _column(rec, fmt, "Alt", units, int_default=1e-2)
     values = np.column_stack([lat, lng, alt])
     conversion = f"Lat, Lng × {f_lat:g} -> deg; Alt × {f_alt:g} -> m"
-    fixed = rec["Status"].astype(np.int64) >= 2 if "Status" in fmt.columns else np.ones(len(rec), dtype=bool)
-    return [RawStream("gps", instance, t[rows & fixed], values[rows & fixed], "deg, deg, m", f"{fmt.name}@{time_field}",
-                 conversion) for instance, rows in _instances(rec, fmt)]
+    status = rec["Status"].astype(np.int64) if "Status" in fmt.columns else np.full(len(rec), 3)
+    gpa_names = ("HAcc", "VAcc", "VV") if gpa is not None and {"HAcc", "VAcc", "VV"} <= set(gpa[1].columns) else ()
+    velocity = None
+    if {"Spd", "GCrs", "VZ"} <= set(fmt.columns):
+        speed, _ = _column(rec, fmt, "Spd", units, int_default=1e-2)
+        course, _ = _column(rec, fmt, "GCrs", units, int_default=1e-2)
+        down, _ = _column(rec, fmt, "VZ", units, int_default=1e-2)
+        velocity = np.column_stack([speed * np.cos(np.radians(course)), speed * np.sin(np.radians(course)), down])
+    out = []
+    for instance, rows in _instances(rec, fmt):
+        extra = _matched(rec, fmt, rows, instance, gpa, gpa_names, units) if gpa_names else None
+        fixed = status[rows] >= 2
+        gps, gps_units, gps_conversion = values[rows], "deg, deg, m", conversion
+        if extra is not None:
+            accuracy = np.where(extra[:, :2] > 0, extra[:, :2], np.nan)  # 0: not known
+            gps = np.column_stack([gps, accuracy])
+            gps_units = "deg, deg, m, m, m"
+            gps_conversion += f"; HAcc, VAcc from {gpa[1].name} (1-sigma m; NaN where 0 or no {gpa[1].name} record)"
+        out.append(RawStream("gps", instance, t[rows][fixed], gps[fixed], gps_units, f"{fmt.name}@{time_field}",
+                             gps_conversion, required=3))
+        if velocity is not None:
+            vel = velocity[rows].copy()
+            vel_conversion = ("vn = Spd cos(GCrs), ve = Spd sin(GCrs), vd = VZ (NED: ArduPilot logs AP_GPS "
+                              "velocity().z, positive down)")
+            if extra is not None:
+                vel[extra[:, 2] == 0, 2] = np.nan  # GPA.VV: whether the receiver gives a vertical velocity
+                vel_conversion += f"; vd NaN where {gpa[1].name}.VV is 0 (no vertical velocity)"
+            three_d = status[rows] >= 3
+            out.append(RawStream("gps_vel", instance, t[rows][three_d], vel[three_d], "m/s", f"{fmt.name}@{time_field}",
+                                 vel_conversion + "; samples without a 3D fix (Status < 3) dropped", required=2))
+    return out
+
+
+def _reference(rec: np.ndarray, fmt: _Format, units: _Units,
+               origin: tuple[float, float, float] | None = None) -> list[RawStream]:
+    """XKF1 (EKF3) / NKF1 (EKF2): the EKF's position and velocity, NED from its origin (ORGN)."""
+    time_field, t = _time(rec, fmt)
+    values = np.column_stack([_column(rec, fmt, n, units)[0] for n in ("PN", "PE", "PD", "VN", "VE", "VD")])
+    where = ("the EKF origin, not in the log (no ORGN record)" if origin is None else
+             f"the EKF origin (ORGN Type 0) lat {origin[0]:.7f} deg, lon {origin[1]:.7f} deg, alt {origin[2]:.2f} m")
+    conversion = f"PN, PE, PD (m), VN, VE, VD (m/s): NED from {where}"
+    return [RawStream("reference", instance, t[rows], values[rows], "m, m, m, m/s, m/s, m/s", f"{fmt.name}@{time_field}",
+                      conversion) for instance, rows in _instances(rec, fmt, ("C", "I", "Instance"))]
+
+
+def _origin(data: Any, fmt: _Format | None, units: _Units) -> tuple[float, float, float] | None:
+    """(lat deg, lon deg, alt m) of the first ORGN record of Type 0 (the EKF origin), or None."""
+    if fmt is None or not fmt.offsets or not {"Type", "Lat", "Lng", "Alt"} <= set(fmt.columns):
+        return None
+    rec = _records(data, fmt)
+    ekf = rec["Type"].astype(np.int64) == 0
+    if not ekf.any():
+        return None
+    first = rec[np.argmax(ekf) : np.argmax(ekf) + 1]
+    lat = _column(first, fmt, "Lat", units, int_default=1e-7)[0][0]
+    lng = _column(first, fmt, "Lng", units, int_default=1e-7)[0][0]
+    alt = _column(first, fmt, "Alt", units, int_default=1e-2)[0][0]
+    return float(lat), float(lng), float(alt)
 
 
 def _range(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
@@ -385,8 +472,9 @@ def _attitude(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
 
 
 _HANDLERS = {"IMU": _imu_like, "ACC": _imu_like, "GYR": _imu_like, "MAG": _mag, "BARO": _baro, "BAR": _baro,
-             "GPS": _gps, "RFND": _range, "ATT": _attitude}
-_SENSOR_ORDER = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 5, "gnss_raw": 6, "attitude": 7}
+             "GPS": _gps, "RFND": _range, "ATT": _attitude, "XKF1": _reference, "NKF1": _reference}
+_SENSOR_ORDER = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 5, "gps_vel": 6, "gnss_raw": 7,
+                 "attitude": 8, "reference": 9}
 
 
 def _batches(heads: np.ndarray, head_offsets: np.ndarray, data: np.ndarray, data_offsets: np.ndarray,
@@ -496,12 +584,20 @@ def _read(path: Path, data: Any) -> Dataset:
     units = _units(data, by_name)
     notes: list[str] = []
     raws: list[RawStream] = []
+    origin = _origin(data, by_name.get("ORGN"), units)
     for name, fmt in by_name.items():
         handler = _HANDLERS.get(_base(name)) or _HANDLERS.get(name)
         if handler is None or not fmt.offsets:
             continue
+        extra: dict[str, Any] = {}
+        if handler is _gps:  # GPS with GPA, GPS2 with GPA2 (old logs)
+            partner = by_name.get("GPA" + name[3:])
+            if partner is not None and partner.offsets:
+                extra["gpa"] = (_records(data, partner), partner)
+        elif handler is _reference:
+            extra["origin"] = origin
         try:
-            raws.extend(handler(_records(data, fmt), fmt, units))
+            raws.extend(handler(_records(data, fmt), fmt, units, **extra))
         except (KeyError, ValueError) as exc:
             notes.append(f"{path}: {name} has an unexpected layout ({fmt.chars}: {','.join(fmt.columns)}; missing {exc}); skipped")
     isbh, isbd = by_name.get("ISBH"), by_name.get("ISBD")
@@ -538,11 +634,13 @@ def _read(path: Path, data: Any) -> Dataset:
         if not found and not index.formats:
             raise InputError(path, "not an ArduPilot DataFlash log: no FMT record (A3 95 80 ...) found", hint=_HINT)
         have = ", ".join(f"{k}×{v}" for k, v in found.most_common()) or "no records"
-        raise InputError(path, f"holds no sensor data (IMU, ACC, GYR, ISBD, MAG, BARO, GPS, RFND, ATT, GRXS); found {have}",
+        raise InputError(path, f"holds no sensor data (IMU, ACC, GYR, ISBD, MAG, BARO, GPS, RFND, ATT, XKF1, NKF1, GRXS); found {have}",
                          hint="enable LOG_BITMASK IMU / RAW IMU (and INS_RAW_LOG_OPT or INS_LOG_BAT_* for raw samples)")
     dataset = Dataset(streams=streams, inputs=[InputFile.of(path, FORMAT)], notes=notes)
     dataset.__dict__.setdefault("metadata", {}).update(  # until Dataset has a ``metadata`` field
-        {"format": FORMAT, "dropped": index.bad_stretches, "parameters": params})
+        {"format": FORMAT, "dropped": index.bad_stretches, "parameters": params, "body_frame": "FRD"})
+    if origin is not None:
+        dataset.metadata["reference_origin"] = origin
     return dataset
 
 

@@ -135,7 +135,7 @@ DF_FORMAT_CHARS: dict[str, tuple[str, float | None]] = {
     "Q": ("Q", None),
 }
 # Current ArduPilot definitions (LogStructure.h, AP_InertialSensor/LogStructure.h, AP_GPS, AP_Baro,
-# AP_Compass): name -> (format, columns, unit ids, multiplier ids).
+# AP_Compass, AP_NavEKF3): name -> (format, columns, unit ids, multiplier ids).
 DATAFLASH_FORMATS: dict[str, tuple[str, str, str, str]] = {
     "PARM": ("QNff", "TimeUS,Name,Value,Default", "s---", "F---"),
     "IMU": ("QBffffffIIfBBHH", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ,EG,EA,T,GH,AH,GHz,AHz",
@@ -156,11 +156,14 @@ DATAFLASH_FORMATS: dict[str, tuple[str, str, str, str]] = {
             "FBBBBBBBB-"),
     "GRXH": ("QdHbBB", "TimeUS,rcvTime,week,leapS,numMeas,recStat", "", ""),
     "GRXS": ("QddfBBBHBBBBB", "TimeUS,prMes,cpMes,doMes,gnss,sv,freq,lock,cno,prD,cpD,doD,trk", "", ""),
+    "XKF1": ("QBccCfffffffccce", "TimeUS,C,Roll,Pitch,Yaw,VN,VE,VD,dPD,PN,PE,PD,GX,GY,GZ,OH", "s#ddhnnnnmmmkkkm",
+             "F-BBB0000000BBBB"),
+    "ORGN": ("QBLLe", "TimeUS,Type,Lat,Lng,Alt", "s#DUm", "F-GGB"),
 }
 # ArduPilot's UNIT and MULT tables (AP_Logger/LogStructure.h), the entries the formats above use.
 DATAFLASH_UNITS = {"s": "s", "#": "instance", "-": "", "E": "rad/s", "o": "m/s/s", "O": "degC", "G": "Gauss",
                    "P": "Pa", "m": "m", "n": "m/s", "d": "deg", "h": "degheading", "D": "deglatitude",
-                   "U": "deglongitude", "S": "satellites", "z": "Hz"}
+                   "U": "deglongitude", "S": "satellites", "z": "Hz", "k": "deg/s"}
 DATAFLASH_MULTS = {"-": 0.0, "?": 1.0, "0": 1.0, "A": 1e-1, "B": 1e-2, "C": 1e-3, "F": 1e-6, "G": 1e-7}
 
 

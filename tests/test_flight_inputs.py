@@ -204,3 +204,41 @@ def test_tlog_eph_is_not_an_accuracy(tmp_path: Path) -> None:
     gps = read_tlog(_gps_tlog(tmp_path / "gps.tlog", 0, 0)).get("gps")
     assert gps.units == "deg, deg, m" and gps.values.shape == (20, 3)  # eph/epv (DOP × 100) are not metres
     assert "eph, epv are HDOP, VDOP × 100, not metres" in gps.conversion
+
+
+# -- DataFlash: GPS velocity and accuracy, the EKF's estimate --------------------------------------
+
+
+def test_dataflash_gps_velocity_accuracy_and_ekf_reference(tmp_path: Path) -> None:
+    from calibgraph.readers.dataflash import read_dataflash
+    from calibgraph.readers.mavlink_writer import write_dataflash
+
+    msgs: list = [("ORGN", (900_000, 1, -35.0, 149.0, 500.0)),  # home first (Type 1), then the EKF origin
+                  ("ORGN", (950_000, 0, -35.3632621, 149.1652374, 584.12))]
+    for i in range(20):
+        t = 1_000_000 + 200_000 * i
+        status = 2 if i == 0 else 3
+        msgs.append(("GPS", (t, 0, status, 1000, 2200, 12, 0.9, -35.3632621, 149.1652374, 584.12, 4.0, 90.0, -0.5,
+                             0, 1)))
+        if i != 3:  # one GPS record without its GPA
+            msgs.append(("GPA", (t, 0, 1.2, 0.8 if i != 4 else 0.0, 1.6, 0.3, 0, 0 if i == 5 else 1, t // 1000, 200,
+                                 0, 0)))
+        msgs.append(("XKF1", (t + 10, 0, 1.0, 2.0, 90.0, 0.1, 4.0, -0.5, -0.5, 1.5 * i, 0.8 * i, -10.0, 0, 0, 0, 584.0)))
+    path = tmp_path / "flight.bin"
+    write_dataflash(path, msgs)
+    ds = read_dataflash(path)
+    gps = ds.get("gps")
+    assert gps.count == 20 and gps.units == "deg, deg, m, m, m"  # a 2D fix is a fix
+    np.testing.assert_allclose(gps.values[0, 3:], [0.8, 1.6])
+    assert np.isnan(gps.values[3, 3:]).all() and np.isnan(gps.values[4, 3])  # no GPA; HAcc 0 (not known)
+    assert gps.values[4, 4] == pytest.approx(1.6)
+    vel = ds.get("gps_vel")
+    assert vel.count == 19 and vel.units == "m/s" and vel.source == "GPS@TimeUS"  # Status 2: no 3D fix
+    np.testing.assert_allclose(vel.values[0], [0.0, 4.0, -0.5], atol=1e-6)  # 4 m/s due east, climbing 0.5 m/s
+    assert np.isnan(vel.values[4, 2]) and np.isfinite(vel.values[[2, 3], 2]).all()  # VV 0 at i = 5 only
+    assert "positive down" in vel.conversion
+    ref = ds.get("reference")
+    assert ref.source == "XKF1@TimeUS" and ref.count == 20 and ref.units == "m, m, m, m/s, m/s, m/s"
+    np.testing.assert_allclose(ref.values[3], [4.5, 2.4, -10.0, 0.1, 4.0, -0.5], rtol=1e-6)
+    assert ds.metadata["reference_origin"] == pytest.approx((-35.3632621, 149.1652374, 584.12))
+    assert "ORGN Type 0" in ref.conversion and ds.metadata["body_frame"] == "FRD"
