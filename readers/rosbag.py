@@ -6,9 +6,16 @@ Topics are chosen by message type (all supported topics unless ``topics`` names 
 ========================  ===============  ===========  ==============================================
 message                   sensor           units        values
 ========================  ===============  ===========  ==============================================
-sensor_msgs/Imu           accel, gyro      m/s^2, rad/s linear_acceleration, angular_velocity (a stream
-                                                        is left out when every covariance[0] is -1,
-                                                        the ROS mark for "not provided")
+sensor_msgs/Imu           accel, gyro      m/s^2, rad/s linear_acceleration, angular_velocity, in the
+                                                        message's frame, not converted (a stream is
+                                                        left out when every covariance[0] is -1, the
+                                                        ROS mark for "not provided")
+                          attitude         rad          roll, pitch, yaw (ZYX Euler) of orientation:
+                                                        the message frame (FLU) in the world (ENU),
+                                                        not PX4's FRD-in-NED angles; messages whose
+                                                        orientation_covariance[0] is -1 dropped; left
+                                                        out when every orientation is the message
+                                                        default (0, 0, 0, 1 or all zero: not filled in)
 sensor_msgs/MagneticField mag              gauss        magnetic_field, tesla × 1e4
 sensor_msgs/FluidPressure baro             Pa           fluid_pressure
 sensor_msgs/Range         range            m            range; samples outside [min_range, max_range]
@@ -16,8 +23,20 @@ sensor_msgs/Range         range            m            range; samples outside [
 sensor_msgs/LaserScan     range            m            mean of the finite beams within [range_min,
                                                         range_max], the laser height; a scan with no
                                                         such beam is dropped
-sensor_msgs/NavSatFix     gps              deg, deg, m  latitude, longitude, altitude (WGS 84
-                                                        ellipsoid); samples without a fix dropped
+sensor_msgs/NavSatFix     gps              deg, deg, m  latitude, longitude, altitude (above the WGS 84
+                          (+ m, m)                      ellipsoid, not MSL), then horizontal and
+                                                        vertical accuracy (m, 1-sigma) from the
+                                                        position_covariance diagonal (ENU):
+                                                        sqrt((E + N) / 2), sqrt(U); NaN where its type
+                                                        is unknown (0); the two columns are left out
+                                                        when no message has one; samples without a
+                                                        fix dropped
+geometry_msgs/            gps_vel          m/s          twist.linear (ENU, as GPS drivers publish
+TwistStamped,                                           /fix_velocity, /vel) -> NED: vn = y, ve = x,
+TwistWithCovariance-                                    vd = -z
+Stamped
+nav_msgs/Odometry         odometry         m/s          twist.twist.linear, in child_frame_id (REP 103:
+                                                        FLU body) -> FRD: x, -y, -z
 sensor_msgs/Image,        image            frame index  (N, 1): each frame's position in its topic
 CompressedImage                                         (0-based, bag order); :func:`frames` decodes
 sensor_msgs/CameraInfo    camera_info      px           width, height, fx, fy, cx, cy, then the
@@ -25,7 +44,9 @@ sensor_msgs/CameraInfo    camera_info      px           width, height, fx, fy, c
 ========================  ===============  ===========  ==============================================
 
 One stream per topic and sensor; ``instance`` is the topic's position among the topics giving that
-sensor, sorted by name (an Imu topic's accel and gyro share it). Time is ``header.stamp`` (seconds,
+sensor, sorted by name (an Imu topic's accel, gyro and attitude share it). The body frame is the
+message's own, REP 103's FLU for ROS (``dataset.metadata["body_frame"]`` = "FLU"): the IMU values are
+not converted; the wheel odometry and GPS velocity are (to FRD and NED). Time is ``header.stamp`` (seconds,
 float64); a topic whose stamps are zero uses the bag's receive time instead, and ``source`` says
 which. Samples are sorted by time and repeated stamps dropped, with a note.
 """
@@ -73,8 +94,20 @@ def _v3(v: Any) -> tuple[float, float, float]:
 
 
 def _imu(msg: Any) -> tuple[float, ...]:
+    q = msg.orientation
     return (*_v3(msg.linear_acceleration), *_v3(msg.angular_velocity),
-            float(msg.linear_acceleration_covariance[0]), float(msg.angular_velocity_covariance[0]))
+            float(msg.linear_acceleration_covariance[0]), float(msg.angular_velocity_covariance[0]),
+            float(q.x), float(q.y), float(q.z), float(q.w), float(msg.orientation_covariance[0]))
+
+
+def _euler(q: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions x, y, z, w (ROS order) -> (N, 3) roll, pitch, yaw (ZYX Euler angles)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    x, y, z, w = q.T
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.column_stack([roll, pitch, yaw])
 
 
 def _range(msg: Any) -> tuple[float, ...] | str:
@@ -98,7 +131,20 @@ def _gps(msg: Any) -> tuple[float, ...] | str:
         return "no fix (status -1)"
     if not all(np.isfinite(row)):
         return "latitude, longitude or altitude not finite"
-    return row
+    cov = np.asarray(msg.position_covariance, dtype=np.float64)
+    if int(msg.position_covariance_type) == 0 or len(cov) != 9:  # COVARIANCE_TYPE_UNKNOWN
+        return (*row, np.nan, np.nan)
+    with np.errstate(invalid="ignore"):
+        horizontal, vertical = np.sqrt(0.5 * (cov[0] + cov[4])), np.sqrt(cov[8])
+    return (*row, float(horizontal) if horizontal > 0 else np.nan, float(vertical) if vertical > 0 else np.nan)
+
+
+def _enu_to_ned(v: Any) -> tuple[float, float, float]:
+    return (float(v.y), float(v.x), 0.0 - float(v.z))  # 0.0 - x: no -0.0
+
+
+def _flu_to_frd(v: Any) -> tuple[float, float, float]:
+    return (float(v.x), 0.0 - float(v.y), 0.0 - float(v.z))
 
 
 def _camera_info(msg: Any) -> tuple[float, ...]:
@@ -127,7 +173,9 @@ class _Kind:
 
 
 _KINDS: dict[str, _Kind] = {
-    "sensor_msgs/Imu": _Kind("imu", ("accel", "gyro"), ("m/s^2", "rad/s"), ("none", "none"),
+    "sensor_msgs/Imu": _Kind("imu", ("accel", "gyro", "attitude"), ("m/s^2", "rad/s", "rad"),
+                             ("none", "none", "orientation quaternion (x, y, z, w) -> roll, pitch, yaw (ZYX Euler) of "
+                              "the message frame (FLU) in the world frame (ENU), as REP 103 has them"),
                              "linear_acceleration, angular_velocity", _imu),
     "sensor_msgs/MagneticField": _Kind("mag", ("mag",), ("gauss",), ("tesla × 1e4 -> gauss",), "magnetic_field",
                                        lambda m: _v3(m.magnetic_field), 1e4),
@@ -137,8 +185,19 @@ _KINDS: dict[str, _Kind] = {
     "sensor_msgs/LaserScan": _Kind(
         "range", ("range",), ("m",), ("mean of the finite beams within [range_min, range_max] (laser height)",),
         "ranges", _scan),
-    "sensor_msgs/NavSatFix": _Kind("gps", ("gps",), ("deg, deg, m",), ("none",),
+    "sensor_msgs/NavSatFix": _Kind("gps", ("gps",), ("deg, deg, m",), ("altitude above the WGS 84 ellipsoid, not MSL",),
                                    "latitude, longitude, altitude (WGS 84 ellipsoid)", _gps),
+    "geometry_msgs/TwistStamped": _Kind(
+        "gps_vel", ("gps_vel",), ("m/s",), ("twist.linear ENU -> NED: vn = y, ve = x, vd = -z (assumed ENU, as GPS "
+                                            "drivers publish it)",),
+        "twist.linear", lambda m: _enu_to_ned(m.twist.linear)),
+    "geometry_msgs/TwistWithCovarianceStamped": _Kind(
+        "gps_vel", ("gps_vel",), ("m/s",), ("twist.twist.linear ENU -> NED: vn = y, ve = x, vd = -z (assumed ENU, as "
+                                            "GPS drivers publish it)",),
+        "twist.twist.linear", lambda m: _enu_to_ned(m.twist.twist.linear)),
+    "nav_msgs/Odometry": _Kind(
+        "odometry", ("odometry",), ("m/s",), ("twist.twist.linear FLU (REP 103) -> FRD: x, -y, -z",),
+        "twist.twist.linear", lambda m: _flu_to_frd(m.twist.twist.linear)),
     "sensor_msgs/Image": _Kind("image", ("image",), ("frame index",), ("none",), "frame index in the topic", None),
     "sensor_msgs/CompressedImage": _Kind("image", ("image",), ("frame index",), ("none",),
                                          "frame index in the topic", None),
@@ -240,6 +299,8 @@ class _Topic:
         if index == 0:
             self.frame_id = str(getattr(msg.header, "frame_id", ""))
             self.meta = _image_meta(msg) if self.kind.group == "image" else ""
+            if self.kind.group == "odometry":
+                self.meta = f"child frame '{msg.child_frame_id}'"
         row = (float(index),) if self.kind.extract is None else self.kind.extract(msg)
         if isinstance(row, str):
             self.dropped[row] += 1
@@ -303,12 +364,45 @@ def _topic_streams(path: Path, topic: _Topic, instance: int, time: str, notes: l
             source = f"{topic.name} ({short} {fieldname}{frame}; time: {clock})"
             streams.append(Stream(kind.sensors[i], instance, t, np.ascontiguousarray(values[:, cols]),
                                   kind.units[i], source, path, kind.conversions[i]))
+        streams.extend(_attitude(path, topic, instance, t, values, f"{short} orientation{frame}; time: {clock}", notes))
         return streams
+    if kind.group == "gps" and np.isnan(values[:, 3:]).all():
+        values = values[:, :3]  # no message gives an accuracy
+    elif kind.group == "gps":
+        units = "deg, deg, m, m, m"
+        conversion = (kind.conversions[0] + "; accuracy from position_covariance (ENU): sqrt((E + N) / 2), sqrt(U), "
+                      "1-sigma m, NaN where its type is unknown")
+        source = f"{topic.name} ({short} {kind.field}, position_covariance{frame}; time: {clock})"
+        return [Stream("gps", instance, t, np.ascontiguousarray(values), units, source, path, conversion)]
     if kind.scale != 1.0:
         values = values * kind.scale
     source = f"{topic.name} ({short} {kind.field}{detail}{frame}; time: {clock})"
     return [Stream(kind.sensors[0], instance, t, np.ascontiguousarray(values), kind.units[0], source, path,
                    kind.conversions[0])]
+
+
+def _attitude(path: Path, topic: _Topic, instance: int, t: np.ndarray, values: np.ndarray, what: str,
+              notes: list[str]) -> list[Stream]:
+    """The attitude stream of an Imu topic (values: the rows of :func:`_imu`), or none, with a note."""
+    where = f"{path}: {topic.name}"
+    q, cov = values[:, 8:12], values[:, 12]
+    default = np.all(q == 0.0, axis=1) | np.all(q == (0.0, 0.0, 0.0, 1.0), axis=1)
+    if np.all(cov == -1.0):
+        notes.append(f"{where}: attitude left out: orientation_covariance[0] is -1 (not provided) in every message")
+        return []
+    if default.all():
+        notes.append(f"{where}: attitude left out: the orientation is the message default (0, 0, 0, 1 or all zero) in "
+                     "every message: not filled in")
+        return []
+    ok = (cov != -1.0) & np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 0.0)
+    if not ok.all():
+        notes.append(f"{where}: attitude: dropped {int((~ok).sum())} of {len(ok)} messages without an orientation "
+                     "(orientation_covariance[0] -1, or not a quaternion)")
+    if not ok.any():
+        return []
+    kind = topic.kind
+    return [Stream("attitude", instance, t[ok], _euler(q[ok]), kind.units[2], f"{topic.name} ({what})", path,
+                   kind.conversions[2])]
 
 
 def _select(path: Path, topics: dict[str, Any], wanted: tuple[str, ...] | None, sensor: str | None,
@@ -398,8 +492,10 @@ def read_rosbag(path: Path, options: RosbagOptions = RosbagOptions()) -> Dataset
         why = "; ".join(n.removeprefix(f"{path}: ") for n in notes) or "the topics are empty"
         raise InputError(path, f"its readable topics hold no usable message ({why})",
                          hint="record the sensor topics again")
+    if options.sensor is not None:
+        streams = [s for s in streams if s.sensor == options.sensor]
     inputs = [InputFile.of(f, "rosbag") for f in _bag_files(root)]
-    return Dataset(streams=streams, inputs=inputs, notes=notes)
+    return Dataset(streams=streams, inputs=inputs, notes=notes, metadata={"format": FORMAT, "body_frame": "FLU"})
 
 
 # -- images -------------------------------------------------------------------------------------

@@ -242,3 +242,113 @@ def test_dataflash_gps_velocity_accuracy_and_ekf_reference(tmp_path: Path) -> No
     np.testing.assert_allclose(ref.values[3], [4.5, 2.4, -10.0, 0.1, 4.0, -0.5], rtol=1e-6)
     assert ds.metadata["reference_origin"] == pytest.approx((-35.3632621, 149.1652374, 584.12))
     assert "ORGN Type 0" in ref.conversion and ds.metadata["body_frame"] == "FRD"
+
+
+# -- ROS bags: wheel odometry, GPS accuracy and velocity, the IMU's orientation --------------------
+
+HUSKY = DATA / "ros_husky_navsat" / "test1.bag"
+
+
+@pytest.fixture(scope="module")
+def husky():
+    from calibgraph.readers.rosbag import read_rosbag
+
+    return read_rosbag(HUSKY)
+
+
+def test_husky_wheel_odometry(husky) -> None:
+    odo = husky.get("odometry")
+    assert odo.source.startswith("/husky_velocity_controller/odom (nav_msgs/Odometry twist.twist.linear")
+    assert "child frame 'base_link'" in odo.source and "FLU (REP 103) -> FRD" in odo.conversion
+    assert odo.units == "m/s" and odo.values.shape == (3952, 3)
+    assert odo.rate_hz == pytest.approx(10.0, rel=0.02) and odo.t[-1] - odo.t[0] == pytest.approx(395.3, abs=0.1)
+    # a skid-steer robot driving forward: x is the speed, no sideways or vertical velocity
+    assert odo.values[:, 0].max() > 1.0 and np.all(odo.values[:, 1:] == 0.0)
+    path = np.sum(np.linalg.norm(odo.values[:-1], axis=1) * np.diff(odo.t))
+    assert path == pytest.approx(359.0, abs=2.0)  # the data's README: a 359 m path
+    assert not any("ignored topics" in n for n in husky.notes)
+
+
+def test_husky_gps_accuracy_and_frames(husky) -> None:
+    gps = husky.get("gps")
+    assert gps.units == "deg, deg, m, m, m" and gps.values.shape == (989, 5) and gps.rate_hz == pytest.approx(2.5, rel=1e-3)
+    np.testing.assert_allclose(gps.values[0], [42.375812, -71.14739466666667, 7.3, 0.9, 1.8])  # sqrt(0.81), sqrt(3.24)
+    assert "WGS 84 ellipsoid, not MSL" in gps.conversion and "1-sigma m" in gps.conversion
+    assert husky.metadata["body_frame"] == "FLU"
+    accel = husky.get("accel")
+    assert accel.values[0] == pytest.approx([0.5427615635281429, 9.608219431498647, 0.20593104379195717])  # as logged
+    att = husky.get("attitude")
+    assert att.count == accel.count == 11865 and "FLU" in att.conversion and "ENU" in att.conversion
+    # the first message's quaternion (x, y, z, w) = (0.444, -0.545, -0.551, 0.450), as ZYX Euler angles
+    w, x, y, z = 0.45001884929497193, 0.4441650138815254, -0.544871234893404, -0.5507411489153416
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    assert att.values[0, [0, 2]] == pytest.approx([roll, yaw], abs=1e-6)
+
+
+def _small_bag(path: Path) -> Path:
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    T = ts.types
+    t0 = 1_700_000_000_000_000_000
+
+    def header(ns: int, frame: str):
+        return T["std_msgs/msg/Header"](seq=0, stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9,
+                                                                                     nanosec=ns % 10**9), frame_id=frame)
+
+    def v3(x, y, z):
+        return T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
+
+    def twist(x, y, z):
+        return T["geometry_msgs/msg/Twist"](linear=v3(x, y, z), angular=v3(0.0, 0.0, 0.1))
+
+    half = np.sqrt(0.5)
+    topics = {"/fix_velocity": ("geometry_msgs/msg/TwistWithCovarianceStamped", []),
+              "/vel": ("geometry_msgs/msg/TwistStamped", []), "/odom": ("nav_msgs/msg/Odometry", []),
+              "/imu": ("sensor_msgs/msg/Imu", [])}
+    for i in range(10):
+        ns = t0 + i * 100_000_000
+        topics["/fix_velocity"][1].append((ns, T["geometry_msgs/msg/TwistWithCovarianceStamped"](
+            header=header(ns, "gps"), twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=twist(1.0, 2.0, 0.5), covariance=np.zeros(36)))))
+        topics["/vel"][1].append((ns, T["geometry_msgs/msg/TwistStamped"](header=header(ns, "gps"),
+                                                                          twist=twist(-1.0, 0.0, 0.0))))
+        pose = T["geometry_msgs/msg/PoseWithCovariance"](pose=T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)), covariance=np.zeros(36))
+        topics["/odom"][1].append((ns, T["nav_msgs/msg/Odometry"](
+            header=header(ns, "odom"), child_frame_id="base_link", pose=pose,
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist(1.5, 0.25, -0.1), covariance=np.zeros(36)))))
+        cov = np.zeros(9)
+        cov[0] = -1.0 if i == 3 else 0.01  # one message without an orientation
+        topics["/imu"][1].append((ns, T["sensor_msgs/msg/Imu"](
+            header=header(ns, "imu_link"), orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=half, w=half),
+            orientation_covariance=cov, angular_velocity=v3(0.0, 0.0, 0.1), angular_velocity_covariance=np.zeros(9),
+            linear_acceleration=v3(0.0, 0.0, 9.8), linear_acceleration_covariance=np.zeros(9))))
+    with Writer(path) as writer:
+        for name, (msgtype, messages) in topics.items():
+            conn = writer.add_connection(name, msgtype, typestore=ts)
+            for ns, msg in messages:
+                writer.write(conn, ns, ts.serialize_ros1(msg, msgtype))
+    return path
+
+
+def test_bag_velocities_converted_to_ned_and_frd(tmp_path: Path) -> None:
+    from calibgraph.readers.rosbag import RosbagOptions, read_rosbag
+
+    ds = read_rosbag(_small_bag(tmp_path / "small.bag"))
+    fix_velocity, vel = ds.get("gps_vel", 0), ds.get("gps_vel", 1)
+    assert fix_velocity.source.startswith("/fix_velocity (geometry_msgs/TwistWithCovarianceStamped")
+    np.testing.assert_array_equal(fix_velocity.values, np.tile([2.0, 1.0, -0.5], (10, 1)))  # ENU (1, 2, 0.5) -> NED
+    np.testing.assert_array_equal(vel.values, np.tile([0.0, -1.0, 0.0], (10, 1)))  # westwards
+    assert "ENU -> NED" in vel.conversion and vel.units == "m/s"
+    odo = ds.get("odometry")
+    np.testing.assert_array_equal(odo.values, np.tile([1.5, -0.25, 0.1], (10, 1)))  # FLU (1.5, 0.25, -0.1) -> FRD
+    att = ds.get("attitude")
+    assert att.count == 9  # the message with orientation_covariance[0] = -1 is left out
+    np.testing.assert_allclose(att.values, np.tile([0.0, 0.0, np.pi / 2], (9, 1)), atol=1e-12)  # facing north (ENU)
+    assert any("attitude: dropped 1 of 10 messages without an orientation" in n for n in ds.notes)
+    only = read_rosbag(tmp_path / "small.bag", RosbagOptions(sensor="odometry"))
+    assert [s.sensor for s in only.streams] == ["odometry"]
