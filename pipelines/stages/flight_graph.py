@@ -40,10 +40,14 @@ log = logging.getLogger("calibgraph")
 LEVER, OFFSET = L(0), D(0)
 
 
+HELD_SIGMA = 1e-6  # prior sigma (m) that holds a lever-arm axis at its prior value
+
+
 @dataclass
 class Free:
     lever_arm: bool = True
     time_offset: bool = True
+    lever_axes: tuple[bool, bool, bool] = (True, True, True)  # with lever_arm: the axes estimated
 
 
 @dataclass
@@ -129,8 +133,8 @@ class FlightGraphBuilder:
         lever_prior = np.asarray(gcfg.lever_arm.prior, float)
         if free.lever_arm:
             graph.insert(LEVER, values.atVector(LEVER) if values is not None and values.exists(LEVER) else lever_prior)
-            graph.add("prior", gtsam.PriorFactorPoint3(LEVER, lever_prior,
-                                                       gtsam.noiseModel.Isotropic.Sigma(3, gcfg.lever_arm.prior_sigma_m)))
+            sig = np.where(free.lever_axes, gcfg.lever_arm.prior_sigma_m, HELD_SIGMA)
+            graph.add("prior", gtsam.PriorFactorPoint3(LEVER, lever_prior, gtsam.noiseModel.Diagonal.Sigmas(sig)))
         if free.time_offset:
             d0 = np.array([gcfg.time_offset.prior_s])
             graph.insert(OFFSET, values.atVector(OFFSET) if values is not None and values.exists(OFFSET) else d0)
@@ -198,9 +202,12 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
     if free.lever_arm:
         s = cov.sigma(LEVER)
         first["lever_arm"] = s
-        if gcfg.lever_arm.estimate == "auto" and s.max() > gcfg.lever_arm.max_sigma_m:
-            held["lever_arm"] = (f"not observable in this flight (sigma {np.array2string(s, precision=3)} m above "
-                                 f"{gcfg.lever_arm.max_sigma_m:g} m: too few turns and accelerations); held at its prior")
+        weak = s > gcfg.lever_arm.max_sigma_m
+        if gcfg.lever_arm.estimate == "auto" and weak.any():
+            axes = ", ".join("xyz"[i] for i in np.flatnonzero(weak))
+            held["lever_arm"] = (f"{axes} not observable in this flight (sigma {np.array2string(s, precision=3)} m, "
+                                 f"above {gcfg.lever_arm.max_sigma_m:g} m: too few turns and tilts); held at the prior")
+            free.lever_axes = tuple(bool(x) for x in ~weak)
     if free.time_offset:
         s = cov.sigma(OFFSET)
         first["time_offset"] = s
@@ -211,7 +218,8 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
     if held:
         for name, why in held.items():
             log.warning("calibgraph: warning: gps.%s %s", name, why)
-        free = Free(free.lever_arm and "lever_arm" not in held, free.time_offset and "time_offset" not in held)
+        free = Free(free.lever_arm and any(free.lever_axes), free.time_offset and "time_offset" not in held,
+                    free.lever_axes)
         graph = builder.build(free, result.values)
         result = graph.solve(max_iterations=cfg.solver.max_iterations,
                              relative_tolerance=cfg.solver.relative_tolerance, label="flight graph, held")

@@ -94,8 +94,18 @@ def residuals(sol: FlightSolution, group: str) -> dict:
     white = sol.graph.whitened(group, values)
     if raw.size == 0:
         return {}
-    finite = np.abs(white) < 1e3
-    return {"raw": raw, "chi2": np.where(finite, white ** 2, 0.0).sum(axis=1), "dof": finite.sum(axis=1)}
+    given = np.array([_sigmas(sol.graph.graph.at(i)) < 1e3 for i in sol.graph.groups[group]])
+    return {"raw": raw, "chi2": np.where(given, white ** 2, 0.0).sum(axis=1), "dof": given.sum(axis=1),
+            "given": given}
+
+
+def _sigmas(factor) -> np.ndarray:
+    """The sigmas of a factor's noise model (inside a robust kernel if any); components a
+    receiver did not give carry a huge sigma."""
+    noise = factor.noiseModel()
+    if isinstance(noise, gtsam.noiseModel.Robust):
+        noise = noise.noise()
+    return np.asarray(noise.sigmas())
 
 
 def reference_comparison(st: States, data: FlightData) -> dict | None:
@@ -129,15 +139,16 @@ def flight_section(sol: FlightSolution, data: FlightData, st: States, start, cfg
     values, cov = sol.result.values, sol.covariances
     gps_res = residuals(sol, "gps")
     raw = gps_res["raw"]
+    axes = np.array(sol.free.lever_axes if sol.free.lever_arm else (False, False, False))
     lever = values.atVector(LEVER) if sol.free.lever_arm else np.asarray(cfg.gps.lever_arm.prior, float)
-    lever_sigma = cov.sigma(LEVER) if sol.free.lever_arm else np.full(3, cfg.gps.lever_arm.prior_sigma_m)
+    lever_sigma = np.where(axes, cov.sigma(LEVER) if sol.free.lever_arm else 0.0, cfg.gps.lever_arm.prior_sigma_m)
     offset = float(values.atVector(OFFSET)[0]) if sol.free.time_offset else cfg.gps.time_offset.prior_s
     offset_sigma = float(cov.sigma(OFFSET)[0]) if sol.free.time_offset else cfg.gps.time_offset.prior_sigma_s
     inlier = gps_res["chi2"] < 16.27  # chi-square 3 dof, 0.999
     gps = {
         "lever_arm": [float(x) for x in lever],
         "lever_arm_sigma": [float(x) for x in lever_sigma],
-        "lever_arm_estimated": sol.free.lever_arm,
+        "lever_arm_estimated": [bool(a) for a in axes],
         "time_offset_s": offset,
         "time_offset_sigma_s": offset_sigma,
         "time_offset_estimated": sol.free.time_offset,
@@ -156,8 +167,9 @@ def flight_section(sol: FlightSolution, data: FlightData, st: States, start, cfg
         gps[f"{name}_note"] = why
     vel = residuals(sol, "gps_velocity")
     if vel:
-        gps["velocity_residual_rms_m_s"] = [float(x) for x in np.sqrt(np.mean(np.where(
-            np.abs(vel["raw"]) < 1e3, vel["raw"], np.nan) ** 2, axis=0))]
+        given = vel["given"]
+        gps["velocity_residual_rms_m_s"] = [float(np.sqrt(np.mean(vel["raw"][given[:, i], i] ** 2)))
+                                            if given[:, i].any() else None for i in range(3)]
         gps["velocity_stream"] = data.streams.get("gps_vel")
     imu = {
         "accel_bias_start": [float(x) for x in st.ba[0]],
