@@ -63,6 +63,8 @@ def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str]) -> 
         dataset.extend(part)
     for f in dataset.inputs:
         f.sha256  # noqa: B018  hash what was read now, before the pipeline runs
+    for note in dataset.use(getattr(input_cfg, "streams", None) or {}):  # input.streams: the stream of a sensor
+        log.info("%s", note)
     dataset.crop(getattr(input_cfg, "start", 0.0), getattr(input_cfg, "end", None))
     return dataset
 

@@ -20,6 +20,10 @@ input:
                       # topic of a readable message type
   start: 0.0          # s after the first sample: drop what comes before (a log that opens with handling)
   end: null           # s after the first sample: drop what comes after (null: keep to the end)
+  streams: {}         # the stream to use for a sensor where the log has several (`calibgraph inspect`
+                      # lists them), e.g. {accel: "sensor_accel[1]", gps: vehicle_gps_position}:
+                      # the start of its source, [instance], or both; the sensor's other streams are
+                      # left out. {}: the pipeline's default choice
 
 static:
   init_duration: 30.0     # s: the still period at the start of the recording (the detector's reference)

@@ -40,6 +40,21 @@ class InputConfig(Strict):
     topics: list[str] | None = Field(None, description="ROS bags: the topics to read (null: by message type)")
     start: float = Field(0.0, ge=0, description="s after the recording's first sample: drop what comes before")
     end: float | None = Field(None, gt=0, description="s after the first sample: drop what comes after")
+    streams: dict[str, str] = Field(
+        default_factory=dict,
+        description="sensor -> the stream to use where a log has several: SOURCE[INSTANCE], SOURCE or [INSTANCE], "
+                    "e.g. {accel: 'sensor_accel[1]'}; the sensor's other streams are left out")
+
+    @field_validator("streams")
+    @classmethod
+    def _selectors(cls, value: dict[str, str]) -> dict[str, str]:
+        from calibgraph.dataset import SENSORS, parse_selector
+
+        for sensor, selector in value.items():
+            if sensor not in SENSORS:
+                raise ValueError(f"'{sensor}' is not a sensor; sensors: {', '.join(SENSORS)}")
+            parse_selector(selector)
+        return value
 
 
 class StaticConfig(Strict):

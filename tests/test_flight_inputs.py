@@ -352,3 +352,73 @@ def test_bag_velocities_converted_to_ned_and_frd(tmp_path: Path) -> None:
     assert any("attitude: dropped 1 of 10 messages without an orientation" in n for n in ds.notes)
     only = read_rosbag(tmp_path / "small.bag", RosbagOptions(sensor="odometry"))
     assert [s.sensor for s in only.streams] == ["odometry"]
+
+
+# -- choosing among a sensor's streams ------------------------------------------------------------
+
+
+def test_best_prefers_the_highest_rate() -> None:
+    ds = read_ulog(FMUV5)
+    assert ds.get("accel").source.startswith("sensor_combined")  # the lowest instance, first in the log
+    stream, note = ds.best("accel")
+    assert stream.source == "sensor_combined.accelerometer_m_s2@timestamp+relative" and stream.rate_hz > 150
+    assert note.startswith("accel: sensor_combined.accelerometer_m_s2@timestamp+relative [0] at 200 Hz, the highest "
+                           "rate of 3 accel streams") and "sensor_accel@timestamp_sample [1] 0.998 Hz" in note
+    assert "\n" not in note
+    gps, note = ds.best("gps")
+    assert gps.source == "vehicle_gps_position@timestamp" and "sensor_gps@timestamp [0] 1 Hz" in note
+    ref, note = ds.best("reference")
+    assert note.endswith("the only reference stream")
+    with pytest.raises(InputError, match="no odometry data"):
+        ds.best("odometry")
+
+
+def test_select_by_source_and_instance() -> None:
+    ds = read_ulog(FMUV5)
+    one = ds.select("accel", "sensor_accel[1]")
+    assert (one.source, one.instance) == ("sensor_accel@timestamp_sample", 1)
+    assert ds.select("accel", "sensor_accel").instance == 0  # the lowest instance of the matches
+    assert ds.select("accel", "[1]") is one
+    assert ds.select("gps", "sensor_gps").source == "sensor_gps@timestamp"
+    assert ds.select("gps", "vehicle_gps").source == "vehicle_gps_position@timestamp"  # a prefix is enough
+    with pytest.raises(InputError) as info:
+        ds.select("accel", "sensor_accel[3]")
+    text = str(info.value)
+    assert text.startswith(f"{FMUV5}: input.streams: accel = 'sensor_accel[3]' matches none of the accel streams (")
+    assert "sensor_combined.accelerometer_m_s2@timestamp+relative [0] 1737 samples at 200 Hz" in text
+    assert "sensor_accel@timestamp_sample [1] 10 samples" in text and "[instance]" in text
+    with pytest.raises(InputError, match=r"odometry = 'x': there is no odometry stream \(sensors read: accel, "):
+        ds.select("odometry", "x")
+
+
+def test_config_streams_keep_the_chosen_stream(caplog) -> None:
+    from calibgraph.runner import InputSpec, load_config, read_inputs
+
+    pipeline, cfg, _ = load_config("imu_intrinsics", ['input.streams={accel: "sensor_accel[1]", gyro: sensor_gyro}'])
+    assert cfg.input.streams == {"accel": "sensor_accel[1]", "gyro": "sensor_gyro"}
+    with caplog.at_level("INFO", logger="calibgraph"):
+        ds = read_inputs([InputSpec.parse(str(FMUV5))], cfg, pipeline.sensors)
+    accel = [s for s in ds.streams if s.sensor == "accel"]
+    assert [(s.source, s.instance) for s in accel] == [("sensor_accel@timestamp_sample", 1)]
+    assert ds.get("accel") is accel[0] and ds.get("gyro").source == "sensor_gyro@timestamp_sample"
+    assert len([s for s in ds.streams if s.sensor == "mag"]) == 4  # sensors not named keep all their streams
+    note = next(n for n in ds.notes if n.startswith("input.streams: accel"))
+    assert note == ("input.streams: accel = 'sensor_accel[1]': using sensor_accel@timestamp_sample [1] (10 samples at "
+                    "0.998 Hz); left out 2 other accel stream(s): sensor_combined.accelerometer_m_s2@timestamp+relative "
+                    "[0]; sensor_accel@timestamp_sample [0]")
+    assert note in caplog.text
+    _, cfg, _ = load_config("imu_intrinsics", ["input.streams={accel: sensor_accel_b}"])
+    with pytest.raises(InputError, match="accel = 'sensor_accel_b' matches none of the accel streams"):
+        read_inputs([InputSpec.parse(str(FMUV5))], cfg, pipeline.sensors)
+
+
+@pytest.mark.parametrize("override, expected", [
+    ("input.streams={acel: sensor_accel}", r"input.streams.*'acel' is not a sensor; sensors: accel, gyro, mag"),
+    ('input.streams={accel: ""}', r"input.streams.*'' is not a stream selector: give SOURCE\[INSTANCE\]"),
+])
+def test_config_streams_errors(override, expected) -> None:
+    from calibgraph.errors import ConfigError
+    from calibgraph.runner import load_config
+
+    with pytest.raises(ConfigError, match=expected):
+        load_config("imu_intrinsics", [override])
