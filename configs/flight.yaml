@@ -23,14 +23,19 @@ input:
                       # topic of a readable message type
   start: 0.0          # s after the first sample: drop what comes before
   end: null           # s after the first sample: drop what comes after (null: keep to the end)
+  streams: {}         # the stream to use for a sensor where the log has several (`calibgraph inspect`
+                      # lists them), e.g. {accel: "sensor_accel[1]", gps: vehicle_gps_position}:
+                      # the start of its source, [instance], or both. {}: the highest-rate stream
 
 keyframes:
   rate_hz: 10.0       # states at least this often; every GPS fix also gets a keyframe
 
 imu:
-  # Continuous-time noise of the calibrated readings (datasheet or Allan variance):
-  accel_noise_density: 0.002    # m/s^2/sqrt(Hz) (velocity random walk)
-  gyro_noise_density: 0.0002    # rad/s/sqrt(Hz) (angle random walk)
+  # Continuous-time noise of the calibrated readings (datasheet or Allan variance), or auto: from
+  # the readings' sample-to-sample scatter over the flight (white noise plus the vibration a
+  # slowly logged IMU aliases, which the preintegration must treat as noise):
+  accel_noise_density: auto     # m/s^2/sqrt(Hz) (velocity random walk)
+  gyro_noise_density: auto      # rad/s/sqrt(Hz) (angle random walk)
   accel_random_walk: 0.0003     # m/s^3/sqrt(Hz): strength of the accelerometer bias random walk
   gyro_random_walk: 2.0e-05     # rad/s^2/sqrt(Hz): strength of the gyroscope bias random walk
   accel_bias_sigma: 0.5         # m/s^2: prior 1-sigma of the first accelerometer bias (without --prior imu)
@@ -70,6 +75,19 @@ gps:
                                 # position are one unknown: the track is in the receiver's frame there)
     model: random_walk          # random_walk (one state per fix) or none
     random_walk: 0.02           # m/sqrt(s)
+
+odometry:                       # wheel odometry (nav_msgs/Odometry): the body-frame velocity
+  use: auto                     # auto: where the log has it; true: required; false: ignored
+  rotation:                     # R_body_odom, the odometer's frame into the IMU's (a robot's IMU is often
+                                # mounted turned); its start from the IMU alone: the odometer's z axis
+                                # along gravity, its forward axis along the accelerations it sees
+    estimate: true              # false: held at that start
+    prior_sigma_deg: 5.0        # 1-sigma about the start, pitch and yaw of the odometer's axes
+    roll_sigma_deg: 1.0         # roll about the odometer's forward axis, which velocities do not see
+  sigma: [0.1, 0.1, 0.1]        # m/s, body x (forward), y, z
+  robust:
+    kernel: huber               # wheel slip
+    k: 2.0
 
 solver:
   max_iterations: 50

@@ -51,15 +51,24 @@ class StillConfig(Strict):
     min_duration_s: float = Field(1.0, gt=0)
 
 
+def _density(value):
+    if value != "auto" and not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
+        raise ValueError("must be 'auto' (from the readings' sample-to-sample scatter) or a number > 0 "
+                         "(m/s^2/sqrt(Hz) for the accelerometer, rad/s/sqrt(Hz) for the gyroscope)")
+    return value
+
+
 class ImuConfig(Strict):
-    accel_noise_density: float = Field(2.0e-3, gt=0)
-    gyro_noise_density: float = Field(2.0e-4, gt=0)
+    accel_noise_density: Union[Literal["auto"], float] = "auto"
+    gyro_noise_density: Union[Literal["auto"], float] = "auto"
     accel_random_walk: float = Field(3.0e-4, gt=0)
     gyro_random_walk: float = Field(2.0e-5, gt=0)
     accel_bias_sigma: float = Field(0.5, gt=0)
     gyro_bias_sigma: float = Field(0.05, gt=0)
     body_frame: Literal["auto", "FRD", "FLU"] = "auto"
     still: StillConfig = Field(default_factory=StillConfig)
+
+    _d = field_validator("accel_noise_density", "gyro_noise_density")(classmethod(lambda cls, v: _density(v)))
 
 
 class LeverArmConfig(Strict):
@@ -103,6 +112,26 @@ class GpsConfig(Strict):
     _s = field_validator("sigma_h_m", "sigma_v_m")(classmethod(lambda cls, v: _sigma(v)))
 
 
+class OdometryRotationConfig(Strict):
+    estimate: bool = True
+    prior_sigma_deg: float = Field(5.0, gt=0)
+    roll_sigma_deg: float = Field(1.0, gt=0)
+
+
+class OdometryConfig(Strict):
+    use: Auto = "auto"
+    rotation: OdometryRotationConfig = Field(default_factory=OdometryRotationConfig)
+    sigma: list[float] = Field(default_factory=lambda: [0.1, 0.1, 0.1], min_length=3, max_length=3)
+    robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="huber", k=2.0))
+
+    @field_validator("sigma")
+    @classmethod
+    def _positive(cls, value: list[float]) -> list[float]:
+        if any(not v > 0 for v in value):
+            raise ValueError("every sigma must be > 0 (m/s, body x, y, z)")
+        return value
+
+
 class FlightConfig(Strict):
     pipeline: Literal["flight"]
     gravity: Union[float, GravityLocation] = 9.80665
@@ -110,6 +139,7 @@ class FlightConfig(Strict):
     keyframes: KeyframeConfig = Field(default_factory=KeyframeConfig)
     imu: ImuConfig = Field(default_factory=ImuConfig)
     gps: GpsConfig = Field(default_factory=GpsConfig)
+    odometry: OdometryConfig = Field(default_factory=OdometryConfig)
     solver: SolverConfig = Field(default_factory=lambda: SolverConfig(max_iterations=50, relative_tolerance=1e-6))
     report: ReportConfig = Field(default_factory=ReportConfig)
 
@@ -134,6 +164,8 @@ class DataStage:
             default_sigma=(cfg.gps.default_sigma_h_m, cfg.gps.default_sigma_v_m), use_velocity=cfg.gps.velocity,
             min_fixes=cfg.gps.min_fixes)
         flight_data.require_motion(data)
+        data.accel_density, data.gyro_density = flight_data.noise_densities(
+            data, cfg.imu.accel_noise_density, cfg.imu.gyro_noise_density)
         for note in data.notes:
             log.info("  %s", note)
         ctx.dataset.notes.extend(data.notes)
@@ -148,7 +180,7 @@ class InitStage:
         data = ctx.results["flight_data"]
         attitude = next((s for s in ctx.dataset.streams if s.sensor == "attitude" and s.count), None)
         start = flight_init.initialise(data, rate_hz=cfg.keyframes.rate_hz, still_cfg=cfg.imu.still,
-                                       attitude_stream=attitude)
+                                       attitude_stream=attitude, frame=data.body_frame)
         log.info("  %d keyframes over %.1f s; yaw from %s", len(start.keyframes),
                  start.keyframes[-1] - start.keyframes[0], start.yaw_source)
         ctx.dataset.notes.extend(start.notes)

@@ -29,6 +29,14 @@ def test_imu_intrinsics_yaml_documents_every_default():
     assert _flatten(raw) == _flatten(defaults)
 
 
+def test_flight_yaml_documents_every_default():
+    from calibgraph.pipelines.flight import FlightConfig
+
+    raw = yaml.safe_load((ROOT / "configs" / "flight.yaml").read_text())
+    defaults = FlightConfig(pipeline="flight").model_dump(mode="json")
+    assert _flatten(raw) == _flatten(defaults)
+
+
 def test_simulate_yaml_matches_its_defaults():
     raw = yaml.safe_load((ROOT / "configs" / "simulate_imu.yaml").read_text())
     assert SimulateConfig.model_validate(raw).model_dump(mode="json") == SimulateConfig().model_dump(mode="json")
@@ -73,7 +81,7 @@ def test_config_errors_name_key_value_and_allowed(override, expected):
 def test_bad_override_syntax_and_missing_config(tmp_path):
     with pytest.raises(ConfigError, match="expected dotted.key=value"):
         parse_override("static.window")
-    with pytest.raises(ConfigError, match="no such config file; packaged configs: imu_intrinsics"):
+    with pytest.raises(ConfigError, match="no such config file; packaged configs: flight, imu_intrinsics, magnetometer"):
         load_raw(tmp_path / "nope.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("pipeline: imu_intrinsics\nstatic: [1, 2\n")

@@ -10,7 +10,7 @@ import pytest
 from calibgraph.factors.gps_position import GpsPositionFactor, Slot, measurement_data
 from calibgraph.factors.gps_velocity import GpsVelocityFactor
 
-X, V, L, D, B = 1, 2, 3, 4, 5
+X, V, L, D, B, O = 1, 2, 3, 4, 5, 6
 G = 9.80665
 
 
@@ -47,7 +47,7 @@ def _blocks(linear) -> dict[int, np.ndarray]:
     A, _ = linear.jacobian()
     A, out, col = np.asarray(A), {}, 0
     for key in linear.keys():
-        dim = 6 if key == X else {V: 3, L: 3, D: 1, B: 3}[key]
+        dim = 6 if key == X else {V: 3, L: 3, D: 1, B: 3, O: 3}[key]
         out[key] = A[:, col:col + dim]
         col += dim
     assert col == A.shape[1]
@@ -125,3 +125,37 @@ def test_time_offset_against_an_independent_motion():
     vel = GpsVelocityFactor(X, V, Slot.of(None, arm), Slot.of(D, 0), measurement_data(
         v_fix + R_fix @ np.cross(axis * w, arm), axis * w, f, 0.0, G), gtsam.noiseModel.Unit.Create(3)).gtsam_factor()
     assert np.abs(vel.unwhitenedError(values)).max() < 1e-9
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_body_velocity_jacobians_match_numerical(seed):
+    from calibgraph.factors.body_velocity import BodyVelocityFactor
+
+    rng = np.random.default_rng(200 + seed)
+    values = _values(rng)
+    values.insert(O, gtsam.Rot3.Expmap(rng.normal(size=3)))
+    factor = BodyVelocityFactor(X, V, rng.normal(size=3), rng.normal(size=3), rng.normal(size=3) + [0, 0, -G],
+                                rng.uniform(-0.05, 0.05), G, gtsam.noiseModel.Unit.Create(3), O).gtsam_factor()
+    blocks = _blocks(factor.linearize(values))
+    for key in (X, V, O):
+        np.testing.assert_allclose(blocks[key], _numerical(factor, values, key), atol=1e-6, rtol=1e-6)
+
+
+def test_body_velocity_of_a_turning_body():
+    """A body yawing at 0.5 rad/s while driving forward at 2 m/s sees (2, 0, 0) in its own axes."""
+    from calibgraph.factors.body_velocity import BodyVelocityFactor
+
+    yaw = 0.7
+    R = gtsam.Rot3.Yaw(yaw).matrix()
+    v = R @ np.array([2.0, 0.0, 0.0])
+    values = gtsam.Values()
+    values.insert(X, gtsam.Pose3(gtsam.Rot3(R), np.zeros(3)))
+    values.insert(V, v)
+    f = R.T @ (np.array([0, 0, 0.0]) - [0, 0, G])  # no acceleration along the path at this instant ...
+    f = f + np.array([0.0, 2.0 * 0.5, 0.0])  # ... but the centripetal one, to the right (FRD y)
+    factor = BodyVelocityFactor(X, V, [2.0, 0.0, 0.0], [0, 0, 0.5], f, 0.0, G,
+                                gtsam.noiseModel.Unit.Create(3)).gtsam_factor()
+    np.testing.assert_allclose(factor.unwhitenedError(values), 0.0, atol=1e-12)
+    ahead = BodyVelocityFactor(X, V, [2.0, 0.0, 0.0], [0, 0, 0.5], f, 0.02, G, gtsam.noiseModel.Unit.Create(3))
+    # 20 ms later the body still sees 2 m/s forward: centripetal acceleration and turn cancel to first order
+    np.testing.assert_allclose(ahead.gtsam_factor().unwhitenedError(values), 0.0, atol=2e-3)

@@ -417,7 +417,7 @@ def test_bag_reads_back_in_ros_frames(written):
     np.testing.assert_allclose(gyr.values, s.gyro * flu, atol=1e-12)
     still = s.imu_t < s.config.still_s - 0.01
     assert abs(acc.values[still, 2].mean() - G) < 0.1  # FLU: z up reads +g at rest
-    np.testing.assert_allclose(gps.values, s.gps_llh, atol=1e-12)
+    np.testing.assert_allclose(gps.values[:, :3], s.gps_llh, atol=1e-12)  # then the 1-sigma accuracies
 
     from rosbags.highlevel import AnyReader
 

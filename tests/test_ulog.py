@@ -117,7 +117,7 @@ def test_fmuv5_baro_hpa_converted(fmuv5) -> None:
 def test_fmuv5_gps(fmuv5) -> None:
     gps = _stream(fmuv5, "gps", "vehicle_gps_position")
     ref = _pyulog(FMUV5, "vehicle_gps_position")
-    assert gps.count == len(ref["timestamp"]) == 19 and gps.units == "deg, deg, m"
+    assert gps.count == len(ref["timestamp"]) == 19 and gps.units == "deg, deg, m, m, m"  # + eph, epv
     np.testing.assert_allclose(gps.values[:, 0], ref["lat"] * 1e-7)
     np.testing.assert_allclose(gps.values[:, 2], ref["alt"] * 1e-3)
     assert gps.values[0, :2] == pytest.approx([31.7534189, 119.9146501])
@@ -131,7 +131,7 @@ def test_flight_range_and_gps(flight) -> None:
     assert rng.rate_hz == pytest.approx(1e6 / np.median(np.diff(ref["timestamp"].astype(np.int64))))
     assert rng.values.min() == pytest.approx(0.44) and rng.values.max() == pytest.approx(12.71)
     gps = flight.get("gps")
-    assert gps.count == 179 and gps.values[0] == pytest.approx([47.3565765, 8.5189121, 428.924])
+    assert gps.count == 179 and gps.values[0, :3] == pytest.approx([47.3565765, 8.5189121, 428.924])
     baro = flight.get("baro")
     assert baro.source == "vehicle_air_data.baro_pressure_pa@timestamp" and 97_000 < baro.values[0, 0] < 99_000
     att = flight.get("attitude")
@@ -142,7 +142,8 @@ def test_flight_range_and_gps(flight) -> None:
 def test_read_input_dispatches_and_filters() -> None:
     ds = read_input(FLIGHT)
     assert ds.inputs[0].format == "ulog"
-    assert {s.sensor for s in ds.streams} == {"accel", "gyro", "mag", "baro", "range", "gps", "attitude"}
+    assert {s.sensor for s in ds.streams} == {"accel", "gyro", "mag", "baro", "range", "gps", "gps_vel", "attitude",
+                                              "reference"}
 
 
 def test_sniff(tmp_path: Path) -> None:

@@ -83,6 +83,9 @@ class FlightData:
     odom_vel: np.ndarray | None = None  # (L, 3) body FRD m/s
     reference: Stream | None = None  # the autopilot's own estimate, for comparison
     gravity: float = 9.80665
+    body_frame: str = "FRD"  # the logged IMU's axes (the readings here are FRD whatever it was)
+    accel_density: np.ndarray = field(default_factory=lambda: np.full(3, 2e-3))  # m/s^2/sqrt(Hz) per axis
+    gyro_density: np.ndarray = field(default_factory=lambda: np.full(3, 2e-4))  # rad/s/sqrt(Hz) per axis
     calibration: ImuCalibration = field(default_factory=ImuCalibration)
     streams: dict[str, str] = field(default_factory=dict)  # sensor -> the stream used
     dropped: dict[str, int] = field(default_factory=dict)
@@ -220,7 +223,7 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
                      "robust kernel weighs them down)")
 
     data = FlightData(t=t, accel=a, gyro=w, gps_t=gt, gps_ned=ned, gps_sigma=sig, origin=origin, gravity=gravity,
-                      calibration=calibration, dropped=dropped, notes=notes)
+                      body_frame=frame, calibration=calibration, dropped=dropped, notes=notes)
     data.streams = {"accel": f"{accel.sensor}[{accel.instance}] {accel.source}",
                     "gyro": f"{gyro.sensor}[{gyro.instance}] {gyro.source}",
                     "gps": f"{gps.sensor}[{gps.instance}] {gps.source}"}
@@ -246,6 +249,29 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
         if n:
             log.info("flight data: dropped %d (%s)", n, what.replace("_", " "))
     return data
+
+
+def scatter_density(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Noise density per axis from the sample-to-sample scatter: ``sigma = 1.4826 MAD(diff x) / sqrt 2``
+    per sample, ``density = sigma sqrt(dt)``. Over a flight it holds white noise and the vibration
+    and aliasing the preintegration cannot follow, which is what its noise model must carry."""
+    d = np.diff(x, axis=0)
+    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    return 1.4826 * mad / np.sqrt(2.0) * np.sqrt(float(np.median(np.diff(t))))
+
+
+def noise_densities(data: FlightData, accel: float | str, gyro: float | str) -> tuple[np.ndarray, np.ndarray]:
+    out = []
+    for setting, x, name, unit, floor in ((accel, data.accel, "accelerometer", "m/s^2/sqrt(Hz)", 1e-5),
+                                           (gyro, data.gyro, "gyroscope", "rad/s/sqrt(Hz)", 1e-6)):
+        if setting == "auto":
+            value = np.maximum(scatter_density(data.t, x), floor)
+            data.notes.append(f"{name} noise density from the readings' scatter: "
+                              f"{np.array2string(value, precision=3)} {unit} (imu.*_noise_density: auto)")
+        else:
+            value = np.full(3, float(setting))
+        out.append(value)
+    return out[0], out[1]
 
 
 def require_motion(data: FlightData) -> None:

@@ -13,6 +13,7 @@ bias ``g_j``. Factors:
 - :class:`~calibgraph.factors.gps_position.GpsPositionFactor` at each fix (robust kernel),
   ``BetweenFactorPoint3(g_j, g_j+1)`` for the receiver bias random walk;
 - :class:`~calibgraph.factors.gps_velocity.GpsVelocityFactor` where the receiver gives velocity;
+- :class:`~calibgraph.factors.body_velocity.BodyVelocityFactor` for wheel odometry (ground robots);
 - priors: the first IMU bias, the lever arm and time offset (their config priors). The receiver
   bias at the first fix is zero by definition: a constant receiver error and the track's absolute
   position are one unknown, so the track is given in the receiver's frame at its first fix (its
@@ -26,8 +27,9 @@ from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, D, G, L, V, X
+from gtsam.symbol_shorthand import B, D, G, L, O, V, X
 
+from calibgraph.factors.body_velocity import BodyVelocityFactor
 from calibgraph.factors.gps_position import GpsPositionFactor, Slot, measurement_data
 from calibgraph.factors.gps_velocity import GpsVelocityFactor
 from calibgraph.graph import Covariances, Graph
@@ -37,7 +39,7 @@ from calibgraph.solver import SolveResult
 
 log = logging.getLogger("calibgraph")
 
-LEVER, OFFSET = L(0), D(0)
+LEVER, OFFSET, ODOM_ROT = L(0), D(0), O(0)
 
 
 HELD_SIGMA = 1e-6  # prior sigma (m) that holds a lever-arm axis at its prior value
@@ -88,8 +90,8 @@ class FlightGraphBuilder:
         self.data, self.start, self.cfg = data, start, cfg
         imu = cfg.imu
         params = gtsam.PreintegrationParams.MakeSharedD(data.gravity)
-        params.setAccelerometerCovariance(np.eye(3) * imu.accel_noise_density ** 2)
-        params.setGyroscopeCovariance(np.eye(3) * imu.gyro_noise_density ** 2)
+        params.setAccelerometerCovariance(np.diag(data.accel_density ** 2))
+        params.setGyroscopeCovariance(np.diag(data.gyro_density ** 2))
         params.setIntegrationCovariance(np.eye(3) * 1e-8)
         self.bias0 = gtsam.imuBias.ConstantBias(start.accel_bias, start.gyro_bias)
         log.info("  preintegrating %d IMU samples over %d keyframes", len(data.t), len(start.keyframes))
@@ -169,6 +171,24 @@ class FlightGraphBuilder:
                 noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(sig), kernel)
                 md = measurement_data(zz, self.w_k[k], self.f_k[k], tj - kt[k], data.gravity)
                 graph.add("gps_velocity", GpsVelocityFactor(X(k), V(k), lever, offset, md, noise).gtsam_factor())
+        if data.odom_t is not None and cfg.odometry.use is not False:
+            ocfg = cfg.odometry
+            A0 = start.R_body_odom
+            rot_key = None
+            if ocfg.rotation.estimate:
+                rot_key = graph.insert(ODOM_ROT, values.atRot3(ODOM_ROT) if values is not None and values.exists(
+                    ODOM_ROT) else gtsam.Rot3(A0))
+                sig = np.radians([ocfg.rotation.roll_sigma_deg, ocfg.rotation.prior_sigma_deg,
+                                  ocfg.rotation.prior_sigma_deg])
+                graph.add("prior", gtsam.PriorFactorRot3(ODOM_ROT, gtsam.Rot3(A0), gtsam.noiseModel.Diagonal.Sigmas(sig)))
+            tol = 0.5 / cfg.keyframes.rate_hz
+            noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(np.asarray(ocfg.sigma, float)), ocfg.robust)
+            for tj, z in zip(data.odom_t, data.odom_vel):
+                k = int(np.argmin(np.abs(kt - tj)))
+                if abs(kt[k] - tj) > tol:
+                    continue
+                graph.add("odometry", BodyVelocityFactor(X(k), V(k), z, self.w_k[k], self.f_k[k], tj - kt[k],
+                                                         data.gravity, noise, rot_key, A0).gtsam_factor())
         return graph
 
 
@@ -196,7 +216,7 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
              ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
     result = graph.solve(max_iterations=cfg.solver.max_iterations, relative_tolerance=cfg.solver.relative_tolerance,
                          label="flight graph")
-    cov = Covariances(result, last=[LEVER, OFFSET])
+    cov = Covariances(result, last=[LEVER, OFFSET, ODOM_ROT])
     held: dict[str, str] = {}
     first: dict[str, np.ndarray] = {}
     if free.lever_arm:
@@ -223,5 +243,5 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
         graph = builder.build(free, result.values)
         result = graph.solve(max_iterations=cfg.solver.max_iterations,
                              relative_tolerance=cfg.solver.relative_tolerance, label="flight graph, held")
-        cov = Covariances(result, last=[LEVER, OFFSET])
+        cov = Covariances(result, last=[LEVER, OFFSET, ODOM_ROT])
     return FlightSolution(graph, result, cov, free, start.keyframes, start.fix_keyframe, held, first)

@@ -46,6 +46,7 @@ class Start:
     yaw_source: str
     fix_keyframe: np.ndarray  # keyframe index of each GPS fix
     notes: list[str]
+    R_body_odom: np.ndarray | None = None  # the odometer's frame into the body's, from the data
 
 
 def find_still(data: FlightData, *, window_s: float, accel_std: float, gyro_std: float,
@@ -119,6 +120,31 @@ def _wahba(a: np.ndarray, u: np.ndarray) -> np.ndarray:
     return U @ np.diag([1.0, 1.0, d]) @ Vt
 
 
+ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def _euler_zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    return np.stack([
+        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+        np.stack([-sp, cp * sr, cp * cr], -1),
+    ], 1)
+
+
+def log_attitude_at(stream, t: np.ndarray, frame: str) -> np.ndarray:
+    """(K, 3, 3) body FRD -> NED from a logged attitude (roll, pitch, yaw ZYX; for ROS's FLU body
+    in ENU, turned into FRD in NED), nearest sample to each time."""
+    ok = np.isfinite(stream.values[:, :3]).all(axis=1)
+    ts, rpy = stream.t[ok], stream.values[ok, :3]
+    idx = np.clip(np.searchsorted(ts, t), 1, len(ts) - 1)
+    idx = np.where(np.abs(ts[idx - 1] - t) < np.abs(ts[idx] - t), idx - 1, idx)
+    R = _euler_zyx(rpy[idx, 0], rpy[idx, 1], rpy[idx, 2])
+    if frame == "FLU":
+        R = np.einsum("ij,njk,kl->nil", ENU_TO_NED, R, np.diag([1.0, -1.0, -1.0]))
+    return R
+
+
 def keyframe_times(data: FlightData, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """Keyframes at every GPS fix, plus a regular grid at ``rate_hz`` where fixes are sparser;
     returns the times and each fix's keyframe index."""
@@ -132,7 +158,59 @@ def keyframe_times(data: FlightData, rate_hz: float) -> tuple[np.ndarray, np.nda
     return times, np.searchsorted(times, data.gps_t)
 
 
-def initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=None) -> Start:
+def initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=None, frame: str = "FRD") -> Start:
+    start = _initialise(data, rate_hz=rate_hz, still_cfg=still_cfg, attitude_stream=attitude_stream, frame=frame)
+    if data.odom_t is not None and len(data.odom_t) >= 10:
+        start.R_body_odom = odometer_rotation(data, start)
+        rpy = np.degrees(_rpy(start.R_body_odom))
+        start.notes.append("odometer frame into the body's, from the data: roll, pitch, yaw "
+                           f"{rpy[0]:.1f}, {rpy[1]:.1f}, {rpy[2]:.1f} deg")
+    return start
+
+
+def _rpy(R: np.ndarray) -> np.ndarray:
+    return np.array([np.arctan2(R[2, 1], R[2, 2]), -np.arcsin(np.clip(R[2, 0], -1, 1)), np.arctan2(R[1, 0], R[0, 0])])
+
+
+def odometer_rotation(data: FlightData, start: "Start") -> np.ndarray:
+    """``A = R_body_odom`` from the IMU alone: the odometer's z axis (down) along gravity in the body
+    frame, and its forward axis along the accelerations the odometer sees, ``a_o = (dv/dt, v ω_z, 0)``
+    (speed changes forward, centripetal to the side), against the accelerometer's ``a_b = f + g d``
+    (``d`` gravity's direction in the body; the vehicle about level). No heading source is needed,
+    so a magnetometer's error does not enter."""
+    t, vx = data.odom_t, data.odom_vel[:, 0]
+    down = -data.accel.mean(axis=0)
+    down /= np.linalg.norm(down)
+    grid = np.arange(t[0] + 0.5, t[-1] - 0.5, 0.5)
+    v = np.interp(grid, t, vx)
+    dv = (np.interp(grid + 0.5, t, vx) - np.interp(grid - 0.5, t, vx))
+    # body-frame mean acceleration over each second, and the yaw rate about gravity
+    dt = np.diff(data.t, append=data.t[-1])
+    cum_f = np.vstack([np.zeros(3), np.cumsum(data.accel * dt[:, None], axis=0)])
+    cum_w = np.vstack([np.zeros(3), np.cumsum(data.gyro * dt[:, None], axis=0)])
+    tc = np.r_[data.t, data.t[-1] + 1e-9]
+
+    def mean(cum, lo, hi):
+        return np.column_stack([np.interp(hi, tc, cum[:, i]) - np.interp(lo, tc, cum[:, i]) for i in range(3)])
+
+    f = mean(cum_f, grid - 0.5, grid + 0.5)
+    yaw_rate = mean(cum_w, grid - 0.5, grid + 0.5) @ down  # about down: positive turns right (FRD)
+    a_b = f + data.gravity * down
+    a_o = np.column_stack([dv, v * yaw_rate, np.zeros_like(v)])
+    strong = np.linalg.norm(a_o, axis=1) > 0.05
+    if strong.sum() < 10:  # no accelerations: forward along the body velocities of the start values
+        kt = start.keyframes
+        z = np.column_stack([np.interp(kt, t, data.odom_vel[:, i]) for i in range(3)])
+        u = np.einsum("nji,nj->ni", start.R, start.v)
+        strong = (np.linalg.norm(z, axis=1) > 0.2) & (np.linalg.norm(u, axis=1) > 0.2)
+        a_b, a_o = u, z
+    weight = max(float(np.sum(np.linalg.norm(a_o[strong], axis=1) ** 2)), 1.0)
+    U = np.vstack([a_b[strong], np.sqrt(weight) * down[None]])
+    Z = np.vstack([a_o[strong], np.sqrt(weight) * np.array([[0.0, 0.0, 1.0]])])
+    return _wahba(U, Z)
+
+
+def _initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=None, frame: str = "FRD") -> Start:
     notes: list[str] = []
     still = find_still(data, window_s=still_cfg.window_s, accel_std=still_cfg.accel_std,
                        gyro_std=still_cfg.gyro_std, min_duration_s=still_cfg.min_duration_s)
@@ -193,7 +271,8 @@ def initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=N
             s = (tk - times[j - 1]) / (times[j] - times[j - 1])
             return rots[j - 1] @ exp_so3(s * log_so3(rots[j - 1].T @ rots[j]))
     elif attitude_stream is not None and attitude_stream.count:
-        yaw0 = float(np.interp(t[i_ref], attitude_stream.t, np.unwrap(attitude_stream.values[:, 2])))
+        R_log = log_attitude_at(attitude_stream, np.array([t[i_ref]]), frame)[0]
+        yaw0 = float(np.arctan2(R_log[1, 0], R_log[0, 0]))
         R_yaw = np.array([[np.cos(yaw0), -np.sin(yaw0), 0], [np.sin(yaw0), np.cos(yaw0), 0], [0, 0, 1]])
         yaw_source = f"the log's own attitude estimate ({attitude_stream.source}); the vehicle never accelerated " \
                      "horizontally enough to align the gyroscope with the GPS"
@@ -205,6 +284,14 @@ def initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=N
             "yaw cannot be initialised: the vehicle never accelerates horizontally by 0.3 m/s^2 over 20 s "
             "windows, and the log has no attitude estimate; fly turns and speed changes, or log the attitude")
     kt, fix_k = keyframe_times(data, rate_hz)
+    if attitude_stream is not None and attitude_stream.count >= 2 and data.imu_rate_hz < 50:
+        # A logged IMU this slow integrates poorly; the autopilot's own estimate (from its full-rate
+        # IMU) is the better start.
+        Rk = log_attitude_at(attitude_stream, kt, frame)
+        yaw_source = f"the log's own attitude estimate ({attitude_stream.source}), the IMU being logged at " \
+                     f"{data.imu_rate_hz:.0f} Hz"
+        p = np.column_stack([np.interp(kt, data.gps_t, data.gps_ned[:, i]) for i in range(3)])
+        return Start(kt, Rk, p, gps_velocity_at(data, kt), gyro_bias, np.zeros(3), still, yaw_source, fix_k, notes)
     Rk_gyro = np.empty((len(kt), 3, 3))
     idx = np.clip(np.searchsorted(t, kt), 1, len(t) - 1)
     for k, (tk, i) in enumerate(zip(kt, idx)):

@@ -10,7 +10,7 @@ import numpy as np
 from gtsam.symbol_shorthand import B, G, V, X
 
 from calibgraph.pipelines.stages.flight_data import FlightData
-from calibgraph.pipelines.stages.flight_graph import LEVER, OFFSET, FlightSolution
+from calibgraph.pipelines.stages.flight_graph import LEVER, ODOM_ROT, OFFSET, FlightSolution
 
 STATE_COLUMNS = ("t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,bax,bay,baz,bgx,bgy,bgz,gps_bn,gps_be,gps_bd").split(",")
 
@@ -116,6 +116,8 @@ def reference_comparison(st: States, data: FlightData) -> dict | None:
         return None
     ok = np.isfinite(ref.values[:, :3]).all(axis=1)
     rt, rp = ref.t[ok], ref.values[ok, :3]
+    if len(rt) < 5:
+        return None
     inside = (st.t >= rt[0]) & (st.t <= rt[-1])
     if inside.sum() < 5:
         return None
@@ -198,6 +200,22 @@ def flight_section(sol: FlightSolution, data: FlightData, st: States, start, cfg
         "units": {"lever_arm": "m, body FRD", "time_offset_s": "s; a fix stamped t is the antenna at t - offset",
                   "bias_start": "m, NED", "bias_end": "m, NED", "accel_bias": "m/s^2", "gyro_bias": "rad/s", "origin": "deg, deg, m"},
     }
+    odo = residuals(sol, "odometry")
+    if odo:
+        given = odo["given"]
+        entry = {"samples": int(len(odo["raw"])),
+                 "residual_rms_m_s": [float(np.sqrt(np.mean(odo["raw"][:, i] ** 2))) for i in range(3)],
+                 "stream": data.streams.get("odometry")}
+        if values.exists(ODOM_ROT):
+            A = values.atRot3(ODOM_ROT)
+            entry["R_body_odom"] = [[float(x) for x in row] for row in A.matrix()]
+            entry["R_body_odom_rpy_deg"] = [float(x) for x in np.degrees(A.rpy())]
+            entry["R_sigma_deg"] = [float(x) for x in np.degrees(cov.sigma(ODOM_ROT))]
+            entry["R_note"] = ("sigma about the odometer's own axes; its roll about the forward axis comes from "
+                               "gravity (velocities do not see it)")
+        elif start.R_body_odom is not None:
+            entry["R_body_odom"] = [[float(x) for x in row] for row in start.R_body_odom]
+        section["odometry"] = entry
     ref = reference_comparison(st, data)
     if ref is not None:
         section["reference"] = ref
