@@ -163,7 +163,7 @@ class DataStage:
             sigma_h=cfg.gps.sigma_h_m, sigma_v=cfg.gps.sigma_v_m,
             default_sigma=(cfg.gps.default_sigma_h_m, cfg.gps.default_sigma_v_m), use_velocity=cfg.gps.velocity,
             min_fixes=cfg.gps.min_fixes)
-        flight_data.require_motion(data)
+        flight_data.require_motion(data, ", ".join(str(f.path) for f in ctx.dataset.inputs))
         data.accel_density, data.gyro_density = flight_data.noise_densities(
             data, cfg.imu.accel_noise_density, cfg.imu.gyro_noise_density)
         for note in data.notes:

@@ -16,7 +16,7 @@ import numpy as np
 import yaml
 
 from calibgraph.dataset import Dataset, Stream
-from calibgraph.errors import CalibgraphError, InputError
+from calibgraph.errors import InputError
 from calibgraph.geodesy import Origin
 
 log = logging.getLogger("calibgraph")
@@ -141,8 +141,8 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
                          f"(found: {', '.join(dataset.sensors()) or 'nothing'})",
                          hint="check the log with `calibgraph inspect`")
     for s, unit in ((accel, "m/s^2"), (gyro, "rad/s")):
-        if s.units != unit and calibration.source.startswith("identity"):
-            raise InputError(s.path, f"{s.sensor} is in {s.units}, not {unit}",
+        if s.units == "counts" and calibration.source.startswith("identity"):
+            raise InputError(s.path, f"{s.sensor} is in raw counts, not {unit}",
                              hint="pass the bench calibration with --prior imu=DIR/calibration.yaml")
     gps = _pick(dataset, "gps")
     if gps is None:
@@ -274,12 +274,12 @@ def noise_densities(data: FlightData, accel: float | str, gyro: float | str) -> 
     return out[0], out[1]
 
 
-def require_motion(data: FlightData) -> None:
+def require_motion(data: FlightData, files: str = "the input") -> None:
     """A log where the vehicle never moves determines no trajectory calibration: say so."""
-    extent = np.ptp(data.gps_ned, axis=0)
+    extent = np.percentile(data.gps_ned, 95, axis=0) - np.percentile(data.gps_ned, 5, axis=0)  # outliers aside
     rate = np.linalg.norm(data.gyro - np.median(data.gyro, axis=0), axis=1)
     if np.hypot(extent[0], extent[1]) < 2.0 and np.percentile(rate, 95) < 0.05:
-        raise CalibgraphError(
-            f"the vehicle never moves in this log (GPS spans {np.hypot(extent[0], extent[1]):.1f} m, the body turns "
-            "under 3 deg/s): a flight calibration needs motion; use `calibgraph run imu_intrinsics` for a bench "
-            "session")
+        raise InputError(
+            files, f"the vehicle never moves (GPS spans {np.hypot(extent[0], extent[1]):.1f} m, the body turns "
+            "under 3 deg/s): a flight calibration needs motion",
+            hint="use `calibgraph run imu_intrinsics` for a bench session, or input.start/input.end to keep the flight")

@@ -24,6 +24,7 @@ from calibgraph.triad import TriadModel
 from calibgraph.pipelines.stages.flight_data import FlightData
 
 _GENERAL = TriadModel("general")
+MIN_HORIZONTAL_ACCEL = 0.15  # m/s^2 RMS over a window: enough to align the yaw to a few degrees
 
 
 @dataclass
@@ -254,7 +255,7 @@ def _initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=
         sel = (centres >= w0) & (centres < w0 + window)
         if sel.sum() < 8:
             continue
-        if np.sqrt(np.mean(horizontal[sel] ** 2)) < 0.3:
+        if np.sqrt(np.mean(horizontal[sel] ** 2)) < MIN_HORIZONTAL_ACCEL:
             continue
         corrections.append((w0 + window / 2, _wahba(a[sel], u[sel])))
     if corrections:
@@ -281,8 +282,9 @@ def _initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=
             return R_yaw
     else:
         raise ObservabilityError(
-            "yaw cannot be initialised: the vehicle never accelerates horizontally by 0.3 m/s^2 over 20 s "
-            "windows, and the log has no attitude estimate; fly turns and speed changes, or log the attitude")
+            f"yaw cannot be initialised: the vehicle never accelerates horizontally by {MIN_HORIZONTAL_ACCEL} m/s^2 "
+            "(RMS over 20 s windows), and the log has no attitude estimate; fly turns and speed changes, or log "
+            "the attitude")
     kt, fix_k = keyframe_times(data, rate_hz)
     if attitude_stream is not None and attitude_stream.count >= 2 and data.imu_rate_hz < 50:
         # A logged IMU this slow integrates poorly; the autopilot's own estimate (from its full-rate
