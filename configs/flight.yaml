@@ -80,10 +80,12 @@ odometry:                       # wheel odometry (nav_msgs/Odometry): the body-f
   use: auto                     # auto: where the log has it; true: required; false: ignored
   rotation:                     # R_body_odom, the odometer's frame into the IMU's (a robot's IMU is often
                                 # mounted turned); its start from the IMU alone: the odometer's z axis
-                                # along gravity, its forward axis along the accelerations it sees
+                                # along gravity (a ground vehicle is about level), its forward axis along
+                                # the accelerations it sees
     estimate: true              # false: held at that start
-    prior_sigma_deg: 5.0        # 1-sigma about the start, pitch and yaw of the odometer's axes
-    roll_sigma_deg: 1.0         # roll about the odometer's forward axis, which velocities do not see
+    tilt_sigma_deg: 1.0         # 1-sigma of roll and pitch about the start (gravity's: velocities tell
+                                # them only through the receiver's vertical, rarely better)
+    yaw_sigma_deg: 5.0          # 1-sigma of the yaw about the odometer's z axis
   sigma: [0.1, 0.1, 0.1]        # m/s, body x (forward), y, z
   robust:
     kernel: huber               # wheel slip

@@ -114,8 +114,8 @@ class GpsConfig(Strict):
 
 class OdometryRotationConfig(Strict):
     estimate: bool = True
-    prior_sigma_deg: float = Field(5.0, gt=0)
-    roll_sigma_deg: float = Field(1.0, gt=0)
+    tilt_sigma_deg: float = Field(1.0, gt=0)
+    yaw_sigma_deg: float = Field(5.0, gt=0)
 
 
 class OdometryConfig(Strict):

@@ -178,8 +178,8 @@ class FlightGraphBuilder:
             if ocfg.rotation.estimate:
                 rot_key = graph.insert(ODOM_ROT, values.atRot3(ODOM_ROT) if values is not None and values.exists(
                     ODOM_ROT) else gtsam.Rot3(A0))
-                sig = np.radians([ocfg.rotation.roll_sigma_deg, ocfg.rotation.prior_sigma_deg,
-                                  ocfg.rotation.prior_sigma_deg])
+                sig = np.radians([ocfg.rotation.tilt_sigma_deg, ocfg.rotation.tilt_sigma_deg,
+                                  ocfg.rotation.yaw_sigma_deg])
                 graph.add("prior", gtsam.PriorFactorRot3(ODOM_ROT, gtsam.Rot3(A0), gtsam.noiseModel.Diagonal.Sigmas(sig)))
             tol = 0.5 / cfg.keyframes.rate_hz
             noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(np.asarray(ocfg.sigma, float)), ocfg.robust)

@@ -211,8 +211,8 @@ def flight_section(sol: FlightSolution, data: FlightData, st: States, start, cfg
             entry["R_body_odom"] = [[float(x) for x in row] for row in A.matrix()]
             entry["R_body_odom_rpy_deg"] = [float(x) for x in np.degrees(A.rpy())]
             entry["R_sigma_deg"] = [float(x) for x in np.degrees(cov.sigma(ODOM_ROT))]
-            entry["R_note"] = ("sigma about the odometer's own axes; its roll about the forward axis comes from "
-                               "gravity (velocities do not see it)")
+            entry["R_note"] = ("sigma about the odometer's own axes (roll, pitch, yaw); roll and pitch come mostly "
+                               "from gravity (the vehicle about level), the yaw from the accelerations and turns")
         elif start.R_body_odom is not None:
             entry["R_body_odom"] = [[float(x) for x in row] for row in start.R_body_odom]
         section["odometry"] = entry
