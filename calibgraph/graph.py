@@ -42,9 +42,15 @@ class Graph:
     def count(self, group: str) -> int:
         return len(self.groups.get(group, ()))
 
-    def solve(self, *, max_iterations: int = 100, relative_tolerance: float = 1e-8, label: str = "solve",
+    def add_extra(self, entries, bindings: dict, section: str, group: str = "extra") -> None:
+        """The config's extra factors (``FactorEntry`` list) bound to this graph's variables."""
+        for factor in extra_factors(entries, bindings, section):
+            self.add(group, factor)
+
+    def solve(self, *, max_iterations: int = 100, relative_tolerance: float = 1e-8, label: str | None = None,
               values: gtsam.Values | None = None) -> SolveResult:
-        """Levenberg-Marquardt from ``values`` (default: the start values), logging each iteration."""
+        """Levenberg-Marquardt from ``values`` (default: the start values); with a ``label``, each
+        iteration is logged (long solves show progress)."""
         start = time.perf_counter()
 
         def progress(iteration: int, error: float, lam: float) -> None:
@@ -53,10 +59,11 @@ class Graph:
 
         result = levenberg_marquardt(self.graph, self.values if values is None else values,
                                      max_iterations=max_iterations, relative_tolerance=relative_tolerance,
-                                     progress=progress)
-        log.info("  %s: %s after %d iterations, cost %.6g -> %.6g (%.1f s)", label,
-                 "converged" if result.converged else "stopped", result.iterations, result.initial_error,
-                 result.final_error, time.perf_counter() - start)
+                                     progress=progress if label else None)
+        if label:
+            log.info("  %s: %s after %d iterations, cost %.6g -> %.6g (%.1f s)", label,
+                     "converged" if result.converged else "stopped", result.iterations, result.initial_error,
+                     result.final_error, time.perf_counter() - start)
         return result
 
     def whitened(self, group: str, values: gtsam.Values) -> np.ndarray:
@@ -72,6 +79,31 @@ class Graph:
     def unwhitened(self, group: str, values: gtsam.Values) -> np.ndarray:
         rows = [self.graph.at(i).unwhitenedError(values) for i in self.groups.get(group, ())]
         return np.array(rows) if rows else np.zeros((0, 0))
+
+
+def extra_factors(entries, bindings: dict, section: str) -> list[gtsam.NonlinearFactor]:
+    """The config's extra factors, each role bound to a variable by name (default: the first)."""
+    from calibgraph.errors import ConfigError
+    from calibgraph.factors.registry import get_factor
+
+    factors = []
+    default = next(iter(bindings))
+    for i, entry in enumerate(entries):
+        cls = get_factor(entry.name)
+        bound = {}
+        for variable in cls.variables:
+            target = entry.variables.get(variable.role, default)
+            if target not in bindings:
+                raise ConfigError(
+                    f"{section}.factors[{i}].variables.{variable.role} = {target!r}: "
+                    f"this stage has: {', '.join(bindings)}"
+                )
+            bound[variable.role] = bindings[target]
+        try:
+            factors.append(cls.from_config(bound, entry.params).gtsam_factor())
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"{section}.factors[{i}] ({entry.name}): bad params {entry.params}: {exc}") from None
+    return factors
 
 
 class Covariances:

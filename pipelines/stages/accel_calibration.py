@@ -25,7 +25,8 @@ from calibgraph.errors import ConfigError, ObservabilityError
 from calibgraph.factors import Binding, get_factor
 from calibgraph.factors.robust import RowKernel
 from calibgraph.factors.triad_norm import TriadNormFactor
-from calibgraph.solver import SolveResult, levenberg_marquardt
+from calibgraph.graph import Graph
+from calibgraph.solver import SolveResult
 from calibgraph.triad import CalibratedTriad, TriadModel
 from calibgraph.pipelines.stages.static_detection import StaticDetector, StaticIntervals
 
@@ -145,28 +146,6 @@ def free_mask(model: TriadModel, free: Sequence[str], section: str) -> np.ndarra
     return mask
 
 
-def extra_factors(entries: Sequence[Any], bindings: dict[str, Binding], section: str) -> list[gtsam.NonlinearFactor]:
-    """The config's extra factors, each role bound to a variable by name (default: the first)."""
-    factors = []
-    default = next(iter(bindings))
-    for i, entry in enumerate(entries):
-        cls = get_factor(entry.name)
-        bound = {}
-        for variable in cls.variables:
-            target = entry.variables.get(variable.role, default)
-            if target not in bindings:
-                raise ConfigError(
-                    f"{section}.factors[{i}].variables.{variable.role} = {target!r}: "
-                    f"this stage has: {', '.join(bindings)}"
-                )
-            bound[variable.role] = bindings[target]
-        try:
-            factors.append(cls.from_config(bound, entry.params).gtsam_factor())
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(f"{section}.factors[{i}] ({entry.name}): bad params {entry.params}: {exc}") from None
-    return factors
-
-
 def _solve(rows: np.ndarray, sigma: np.ndarray, g: float, cfg: Any, solver: Any, mask: np.ndarray,
            prescale: Prescale) -> tuple[SolveResult, int]:
     key = gtsam.symbol("a", 0)
@@ -181,16 +160,12 @@ def _solve(rows: np.ndarray, sigma: np.ndarray, g: float, cfg: Any, solver: Any,
             {"samples": rows, "norm": g, "sigma": sigma, "structure": MODEL.structure,
              "robust": {"kind": kernel.kind, "k": kernel.k}},
         )
-    graph = gtsam.NonlinearFactorGraph()
-    graph.add(factor.gtsam_factor())
-    binding = Binding.free_part(key, MODEL.names, fixed, mask, *prescale.affine())
-    for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "accelerometer"):
-        graph.add(extra)
-    values = gtsam.Values()
-    values.insert(key, fixed[mask])
-    result = levenberg_marquardt(
-        graph, values, max_iterations=solver.max_iterations, relative_tolerance=solver.relative_tolerance
-    )
+    graph = Graph()
+    graph.insert(key, fixed[mask])
+    graph.add("norm", factor.gtsam_factor())
+    graph.add_extra(cfg.factors, {VARIABLE: Binding.free_part(key, MODEL.names, fixed, mask, *prescale.affine())},
+                    "accelerometer")
+    result = graph.solve(max_iterations=solver.max_iterations, relative_tolerance=solver.relative_tolerance)
     return result, key
 
 

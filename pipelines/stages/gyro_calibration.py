@@ -22,8 +22,8 @@ from calibgraph.errors import InputError, ObservabilityError
 from calibgraph.factors import Binding
 from calibgraph.factors.gyro_gravity import GyroGravityFactor
 from calibgraph.factors.zero_rate import ZeroRateFactor
-from calibgraph.pipelines.stages.accel_calibration import AccelResult, extra_factors, free_mask, global_test
-from calibgraph.solver import levenberg_marquardt
+from calibgraph.graph import Graph
+from calibgraph.pipelines.stages.accel_calibration import AccelResult, free_mask, global_test
 from calibgraph.triad import CalibratedTriad, TriadModel
 
 log = logging.getLogger(__name__)
@@ -250,22 +250,19 @@ def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static,
     fixed = MODEL.identity()
     pair_factor = GyroGravityFactor(key, t, rate, pairs.begin, pairs.end, pair_sigma, pairs.index, gyro_model=MODEL,
                                     gyro_free=mask, gyro_fixed=fixed, directions=u)
-    graph = gtsam.NonlinearFactorGraph()
-    graph.add(pair_factor.gtsam_factor())
+    graph = Graph()
+    graph.insert(key, fixed[mask])
+    graph.add("pairs", pair_factor.gtsam_factor())
     zero = None
     if MODEL.group_mask(["b"])[mask].any():
         valid = (ge - gs) >= 2
         means = np.array([rate[a:b].mean(axis=0) for a, b in zip(gs[valid], ge[valid])])
         zero = ZeroRateFactor(key, means, noise / np.sqrt(ge[valid] - gs[valid]), model=MODEL, free=mask, fixed=fixed)
-        graph.add(zero.gtsam_factor())
-    binding = Binding.free_part(key, MODEL.names, fixed, mask, *prescale.affine())
-    for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "gyroscope"):
-        graph.add(extra)
-    values = gtsam.Values()
-    values.insert(key, fixed[mask])
+        graph.add("zero_rate", zero.gtsam_factor())
+    graph.add_extra(cfg.factors, {VARIABLE: Binding.free_part(key, MODEL.names, fixed, mask, *prescale.affine())},
+                    "gyroscope")
     before = pair_factor.angles_deg(fixed[mask])
-    result = levenberg_marquardt(graph, values, max_iterations=solver.max_iterations,
-                                 relative_tolerance=solver.relative_tolerance)
+    result = graph.solve(max_iterations=solver.max_iterations, relative_tolerance=solver.relative_tolerance)
     state = result.values.atVector(key)
     after = pair_factor.angles_deg(state)
     params = int(mask.sum())

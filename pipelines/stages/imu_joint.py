@@ -21,7 +21,7 @@ from calibgraph.factors.triad_norm import TriadNormFactor
 from calibgraph.factors.zero_rate import ZeroRateFactor
 from calibgraph.pipelines.stages import accel_calibration as acc
 from calibgraph.pipelines.stages import gyro_calibration as gyr
-from calibgraph.solver import levenberg_marquardt
+from calibgraph.graph import Graph
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +49,10 @@ def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroRes
     ka, kg = gtsam.symbol("a", 0), gtsam.symbol("g", 0)
     am, gm = accel_result.mask, gyro_result.mask
     a_fixed, g_fixed = acc.MODEL.identity(), gyr.MODEL.identity()
-    graph = gtsam.NonlinearFactorGraph()
-    graph.add(TriadNormFactor(ka, accel_result.rows, accel_result.gravity, accel_result.row_sigma,
+    graph = Graph()
+    graph.insert(ka, accel_result.state)
+    graph.insert(kg, gyro_result.state)
+    graph.add("accel_norm", TriadNormFactor(ka, accel_result.rows, accel_result.gravity, accel_result.row_sigma,
                               model=acc.MODEL, free=am, fixed=a_fixed, kernel=accel_result.kernel).gtsam_factor())
     inputs = gyro_result.factor_inputs
     pairs = gyro_result.pairs
@@ -59,10 +61,10 @@ def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroRes
                                     pairs.index, gyro_model=gyr.MODEL, gyro_free=gm, gyro_fixed=g_fixed,
                                     accel_key=ka, accel_means=means, accel_model=acc.MODEL, accel_free=am,
                                     accel_fixed=a_fixed)
-    graph.add(pair_factor.gtsam_factor())
+    graph.add("gyro_pairs", pair_factor.gtsam_factor())
     rows = len(accel_result.rows) + 2 * len(pairs.begin)
     if inputs["zero_means"] is not None:
-        graph.add(ZeroRateFactor(kg, inputs["zero_means"], inputs["zero_sigma"], model=gyr.MODEL, free=gm,
+        graph.add("zero_rate", ZeroRateFactor(kg, inputs["zero_means"], inputs["zero_sigma"], model=gyr.MODEL, free=gm,
                                  fixed=g_fixed).gtsam_factor())
         rows += 3 * len(inputs["zero_means"])
     bindings = {}
@@ -71,13 +73,8 @@ def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroRes
         bindings[name] = Binding.free_part(key, model.names, model.identity(), mask, *prescale.affine())
     for section, entries, first in (("accelerometer", extra[0], acc.VARIABLE), ("gyroscope", extra[1], gyr.VARIABLE)):
         ordered = {first: bindings[first], **bindings}
-        for factor in acc.extra_factors(entries, ordered, section):
-            graph.add(factor)
-    values = gtsam.Values()
-    values.insert(ka, accel_result.state)
-    values.insert(kg, gyro_result.state)
-    result = levenberg_marquardt(graph, values, max_iterations=solver.max_iterations,
-                                 relative_tolerance=solver.relative_tolerance)
+        graph.add_extra(entries, ordered, section)
+    result = graph.solve(max_iterations=solver.max_iterations, relative_tolerance=solver.relative_tolerance)
     params = int(am.sum() + gm.sum())
     vf = acc.global_test([(2.0 * result.final_error / (rows - params), rows - params)])
     # the accelerometer's own stage may have found its residuals inconsistent: keep that scale

@@ -39,11 +39,11 @@ from calibgraph.errors import InputError, ObservabilityError
 from calibgraph.factors import Binding
 from calibgraph.factors.robust import RowKernel
 from calibgraph.factors.triad_norm import TriadNormFactor
-from calibgraph.pipelines.stages.accel_calibration import extra_factors, free_mask, global_test, initial_guess
+from calibgraph.pipelines.stages.accel_calibration import free_mask, global_test, initial_guess
 from calibgraph.pipelines.stages.mag_calibration import VARIABLE, MagResult, robust_scale, split_general
 from calibgraph.pipelines.stages.static_detection import StaticDetector, StaticIntervals
 from calibgraph.rotation import exp_so3
-from calibgraph.solver import levenberg_marquardt
+from calibgraph.graph import Graph
 from calibgraph.triad import TriadModel
 
 log = logging.getLogger(__name__)
@@ -304,23 +304,20 @@ def align(mag: MagResult, mag_stream: Stream, accel: Stream, *, cfg: Any, mag_cf
               dip_sigma: np.ndarray):
         mk, rk, dk = gtsam.symbol("m", 0), gtsam.symbol("r", 0), gtsam.symbol("d", 0)
         fixed = model.identity()
-        graph = gtsam.NonlinearFactorGraph()
-        graph.add(TriadNormFactor(mk, mag.rows, mag.field_norm, norm_sigma, model=model, free=mask, fixed=fixed,
-                                  kernel=mag.kernel).gtsam_factor())
+        graph = Graph()
+        graph.insert(mk, state0)
+        if R is not None:
+            graph.insert(rk, gtsam.Rot3(R))
+        graph.insert(dk, np.array([psi]))
+        graph.add("norm", TriadNormFactor(mk, mag.rows, mag.field_norm, norm_sigma, model=model, free=mask,
+                                          fixed=fixed, kernel=mag.kernel).gtsam_factor())
         dip = DipFactor(mk, rk if R is not None else None, dk, poses.means, poses.a, dip_sigma, model=model,
                         free=mask, fixed=fixed, kernel=kernel)
-        graph.add(dip.gtsam_factor())
-        binding = Binding.free_part(mk, model.names, fixed, mask, *mag.prescale.affine(model.m))
-        for extra in extra_factors(mag_cfg.factors, {VARIABLE: binding}, "magnetometer"):
-            graph.add(extra)
-        values = gtsam.Values()
-        values.insert(mk, state0)
-        if R is not None:
-            values.insert(rk, gtsam.Rot3(R))
-        values.insert(dk, np.array([psi]))
+        graph.add("dip", dip.gtsam_factor())
+        graph.add_extra(mag_cfg.factors, {VARIABLE: Binding.free_part(mk, model.names, fixed, mask,
+                                                                      *mag.prescale.affine(model.m))}, "magnetometer")
         try:
-            result = levenberg_marquardt(graph, values, max_iterations=solver.max_iterations,
-                                         relative_tolerance=solver.relative_tolerance)
+            result = graph.solve(max_iterations=solver.max_iterations, relative_tolerance=solver.relative_tolerance)
         except RuntimeError:  # GTSAM: an indeterminant system even with the damping
             raise ObservabilityError(
                 f"{accel.path}: the rotation R_body_mag and the dip are not determined by the {len(poses.a)} static "

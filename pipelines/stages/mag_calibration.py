@@ -43,9 +43,9 @@ from calibgraph.factors import Binding
 from calibgraph.factors.robust import RowKernel
 from calibgraph.factors.triad_norm import TriadNormFactor
 from calibgraph.pipelines.stages.accel_calibration import (
-    Prescale, interval_variance_factor, extra_factors, free_mask, global_test,
+    Prescale, interval_variance_factor, free_mask, global_test,
 )
-from calibgraph.solver import levenberg_marquardt
+from calibgraph.graph import Graph
 from calibgraph.sphere import Coverage, coverage, missing_text
 from calibgraph.triad import CalibratedTriad, TriadModel
 
@@ -310,16 +310,13 @@ def _solve(rows, sigma, norm, model, mask, theta0, kernel, cfg, solver, prescale
     key = gtsam.symbol("m", 0)
     fixed = model.identity()
     factor = TriadNormFactor(key, rows, norm, sigma, model=model, free=mask, fixed=fixed, kernel=kernel)
-    graph = gtsam.NonlinearFactorGraph()
-    graph.add(factor.gtsam_factor())
-    binding = Binding.free_part(key, model.names, fixed, mask, *prescale.affine(model.m))
-    for extra in extra_factors(cfg.factors, {VARIABLE: binding}, "magnetometer"):
-        graph.add(extra)
-    values = gtsam.Values()
-    values.insert(key, theta0[mask])
+    graph = Graph()
+    graph.insert(key, theta0[mask])
+    graph.add("norm", factor.gtsam_factor())
+    graph.add_extra(cfg.factors, {VARIABLE: Binding.free_part(key, model.names, fixed, mask,
+                                                              *prescale.affine(model.m))}, "magnetometer")
     try:
-        result = levenberg_marquardt(graph, values, max_iterations=solver.max_iterations,
-                                     relative_tolerance=solver.relative_tolerance)
+        result = graph.solve(max_iterations=solver.max_iterations, relative_tolerance=solver.relative_tolerance)
     except RuntimeError:  # GTSAM: an indeterminant system even with the damping
         raise ObservabilityError(
             f"{path}: the magnetometer calibration is not determined by the samples (the solver's system is singular): "
