@@ -131,45 +131,63 @@ class Covariances:
         except RuntimeError as exc:
             raise ObservabilityError(f"the graph is not determined by the data ({_short(exc)}); the log lacks "
                                      "motion or absolute measurements for some state") from None
-        self._blocks: dict[tuple[int, int], np.ndarray] = {}
-        for i in reversed(range(net.size())):
-            self._recover(net.at(i))
+        self._marginal: dict[int, np.ndarray] = {}
+        self._joint: dict[int, tuple[dict[int, np.ndarray], np.ndarray]] = {}  # frontal -> over [frontal, parents]
+        conditionals = [net.at(i) for i in range(net.size())]
+        keys = [list(c.keys()) for c in conditionals]
+        position = {k[0]: i for i, k in enumerate(keys)}
+        # The elimination tree: a conditional's parent is its separator's first-eliminated variable;
+        # by chordality the rest of its separator lies in that parent's separator, so the joint
+        # covariance kept for the parent holds every block a child needs.
+        parent = [min(k[1:], key=position.__getitem__) if len(k) > 1 else None for k in keys]
+        self._waiting: dict[int, int] = {}
+        for p in parent:
+            if p is not None:
+                self._waiting[p] = self._waiting.get(p, 0) + 1
+        self._keep = set(last)
+        for i in reversed(range(len(conditionals))):
+            self._recover(conditionals[i], keys[i], parent[i])
 
-    def _recover(self, cond) -> None:
-        keys = list(cond.keys())
+    def _recover(self, cond, keys: list[int], parent: int | None) -> None:
         frontal, parents = keys[0], keys[1:]
         R = np.asarray(cond.R())
+        S = np.asarray(cond.S()) if parents else None
         model = cond.get_model()
         if model is not None and not model.isUnit():
             w = 1.0 / np.asarray(model.sigmas())
             R = w[:, None] * R
+            S = None if S is None else w[:, None] * S
         if not np.all(np.abs(np.diag(R)) > 0):
             raise ObservabilityError(f"variable {gtsam.DefaultKeyFormatter(frontal)} is not determined by the data")
-        Rinv = np.linalg.solve(R, np.eye(len(R)))
+        Rinv = np.linalg.inv(R)
+        d = len(R)
         if not parents:
-            self._blocks[(frontal, frontal)] = Rinv @ Rinv.T
+            sigma_ff = Rinv @ Rinv.T
+            self._marginal[frontal] = sigma_ff
+            self._joint[frontal] = ({frontal: np.arange(d)}, sigma_ff)
             return
-        S = np.asarray(cond.S())
-        if model is not None and not model.isUnit():
-            S = w[:, None] * S
-        sizes = [self._dims[k] for k in parents]
-        cols = np.cumsum([0] + sizes)
-        sigma_ss = np.block([[self._block(a, b) for b in parents] for a in parents])
-        sigma_fs = -Rinv @ S @ sigma_ss
+        slots, full = self._joint[parent]
+        idx = np.concatenate([slots[k] for k in parents])
+        sigma_ss = full[np.ix_(idx, idx)]
+        sigma_fs = -Rinv @ (S @ sigma_ss)
         sigma_ff = Rinv @ (Rinv.T - S @ sigma_fs.T)
-        self._blocks[(frontal, frontal)] = 0.5 * (sigma_ff + sigma_ff.T)
-        for j, key in enumerate(parents):
-            self._blocks[(frontal, key)] = sigma_fs[:, cols[j]:cols[j + 1]]
-
-    def _block(self, a: int, b: int) -> np.ndarray:
-        if (a, b) in self._blocks:
-            return self._blocks[(a, b)]
-        if (b, a) in self._blocks:
-            return self._blocks[(b, a)].T
-        raise KeyError((a, b))
+        sigma_ff = 0.5 * (sigma_ff + sigma_ff.T)
+        self._marginal[frontal] = sigma_ff
+        if frontal in self._waiting or frontal in self._keep:  # a later conditional reads this joint
+            out, offset = {frontal: np.arange(d)}, d
+            for k in parents:
+                n = len(slots[k])
+                out[k] = np.arange(offset, offset + n)
+                offset += n
+            joint = np.empty((offset, offset))
+            joint[:d, :d], joint[:d, d:], joint[d:, :d], joint[d:, d:] = sigma_ff, sigma_fs, sigma_fs.T, sigma_ss
+            self._joint[frontal] = (out, joint)
+        self._waiting[parent] -= 1
+        if self._waiting[parent] == 0 and parent not in self._keep:
+            del self._joint[parent]  # every child has read it
 
     def of(self, key: int) -> np.ndarray:
-        cov = self._blocks.get((key, key))
+        cov = self._marginal.get(key)
         if cov is None:
             raise ObservabilityError(f"variable {gtsam.DefaultKeyFormatter(key)} is not in the graph")
         if not np.all(np.isfinite(cov)):
@@ -180,9 +198,13 @@ class Covariances:
         return np.sqrt(np.clip(np.diag(self.of(key)), 0.0, None))
 
     def joint(self, keys: list[int]) -> np.ndarray:
-        """The joint covariance of variables whose pairs lie on the recovered pattern (the
-        constants eliminated last always do)."""
-        return np.block([[self._block(a, b) for b in keys] for a in keys])
+        """The joint covariance of variables that share a conditional (the constants, eliminated
+        last, always do)."""
+        for slots, full in self._joint.values():
+            if all(k in slots for k in keys):
+                idx = np.concatenate([slots[k] for k in keys])
+                return full[np.ix_(idx, idx)]
+        raise KeyError(f"no recovered block holds all of {[gtsam.DefaultKeyFormatter(k) for k in keys]}")
 
 
 def _short(exc: Exception) -> str:

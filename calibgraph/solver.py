@@ -67,14 +67,17 @@ def levenberg_marquardt(
     units = {dim: gtsam.noiseModel.Unit.Create(dim) for dim in set(dims.values())}
     converged = False
     iteration = 0
+    ordering = None  # the graph's structure does not change between iterations: order it once
     for iteration in range(1, max_iterations + 1):
         linear = graph.linearize(values)
+        if ordering is None:
+            ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
         improved = False
         while lam <= lambda_max:
             damped = linear.clone()
             damped.push_back(damping(lam))
             try:
-                delta = damped.optimize()
+                delta = damped.optimize(ordering)
             except RuntimeError:  # indeterminant even with this damping: damp more
                 lam *= 10.0
                 continue
