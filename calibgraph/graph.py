@@ -48,7 +48,7 @@ class Graph:
             self.add(group, factor)
 
     def solve(self, *, max_iterations: int = 100, relative_tolerance: float = 1e-8, label: str | None = None,
-              values: gtsam.Values | None = None) -> SolveResult:
+              values: gtsam.Values | None = None, ordering: list[int] | None = None) -> SolveResult:
         """Levenberg-Marquardt from ``values`` (default: the start values); with a ``label``, each
         iteration is logged (long solves show progress)."""
         start = time.perf_counter()
@@ -59,6 +59,7 @@ class Graph:
 
         result = levenberg_marquardt(self.graph, self.values if values is None else values,
                                      max_iterations=max_iterations, relative_tolerance=relative_tolerance,
+                                     ordering=None if ordering is None else _ordering(ordering),
                                      progress=progress if label else None)
         if label:
             log.info("  %s: %s after %d iterations, cost %.6g -> %.6g (%.1f s)", label,
@@ -119,14 +120,20 @@ class Covariances:
     flight graph's dynamic range (bias random walks against metre-level GPS).
     """
 
-    def __init__(self, result: SolveResult, last: list[int] = ()):
+    def __init__(self, result: SolveResult, last: list[int] = (), ordering: list[int] | None = None):
+        """``ordering``: an elimination order of every key (the constants last); default COLAMD
+        with ``last`` constrained to the end."""
         linear, values = result.linearized, result.values
         tangent = values.localCoordinates(values)
         self._dims = {key: tangent.at(key).size for key in values.keys()}
         last = [k for k in last if k in self._dims]
         try:
-            ordering = (gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(linear, gtsam.KeyVector(last))
-                        if last else gtsam.Ordering.ColamdGaussianFactorGraph(linear))
+            if ordering is not None:
+                ordering = _ordering(ordering)
+            elif last:
+                ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(linear, gtsam.KeyVector(last))
+            else:
+                ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
             net = linear.eliminateSequential(ordering, gtsam.EliminateQR)
         except RuntimeError as exc:
             raise ObservabilityError(f"the graph is not determined by the data ({_short(exc)}); the log lacks "
@@ -205,6 +212,13 @@ class Covariances:
                 idx = np.concatenate([slots[k] for k in keys])
                 return full[np.ix_(idx, idx)]
         raise KeyError(f"no recovered block holds all of {[gtsam.DefaultKeyFormatter(k) for k in keys]}")
+
+
+def _ordering(keys: list[int]) -> gtsam.Ordering:
+    order = gtsam.Ordering()
+    for key in keys:
+        order.push_back(key)
+    return order
 
 
 def _short(exc: Exception) -> str:

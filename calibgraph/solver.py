@@ -40,9 +40,16 @@ def levenberg_marquardt(
     absolute_tolerance: float = 1e-12,
     lambda_initial: float = 1e-5,
     lambda_max: float = 1e10,
+    gauss_newton_below: float = 1e-6,
+    ordering: gtsam.Ordering | None = None,
     progress: Callable[[int, float, float], None] | None = None,
 ) -> SolveResult:
-    """Minimise ``graph.error`` from ``initial``; ``progress(iteration, error, lambda)`` if given."""
+    """Minimise ``graph.error`` from ``initial``; ``progress(iteration, error, lambda)`` if given.
+
+    Once lambda has fallen below ``gauss_newton_below`` the step is the undamped Gauss-Newton one
+    (the damping would change it by less than that, and building it costs a loop over every
+    variable); a step that fails raises lambda and is damped again. ``ordering``: an elimination
+    order (default COLAMD, computed once: the graph's structure does not change)."""
     values = gtsam.Values(initial)
     tangent = values.localCoordinates(values)
     dims = {key: tangent.at(key).size for key in values.keys()}
@@ -67,19 +74,21 @@ def levenberg_marquardt(
     units = {dim: gtsam.noiseModel.Unit.Create(dim) for dim in set(dims.values())}
     converged = False
     iteration = 0
-    ordering = None  # the graph's structure does not change between iterations: order it once
     for iteration in range(1, max_iterations + 1):
         linear = graph.linearize(values)
         if ordering is None:
             ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
         improved = False
         while lam <= lambda_max:
-            damped = linear.clone()
-            damped.push_back(damping(lam))
+            if lam < gauss_newton_below:
+                system = linear
+            else:
+                system = linear.clone()
+                system.push_back(damping(lam))
             try:
-                delta = damped.optimize(ordering)
+                delta = system.optimize(ordering)
             except RuntimeError:  # indeterminant even with this damping: damp more
-                lam *= 10.0
+                lam = max(lam * 10.0, gauss_newton_below)
                 continue
             candidate = values.retract(delta)
             new_error = graph.error(candidate)
@@ -89,7 +98,7 @@ def levenberg_marquardt(
                 values, error = candidate, new_error
                 lam = max(lam / 10.0, 1e-12)
                 break
-            lam *= 10.0
+            lam = max(lam * 10.0, gauss_newton_below) if lam < gauss_newton_below else lam * 10.0
         if progress is not None:
             progress(iteration, error, lam)
         if not improved:

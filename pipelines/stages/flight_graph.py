@@ -192,6 +192,27 @@ class FlightGraphBuilder:
         return graph
 
 
+def chronological(graph: Graph, fix_keyframe: np.ndarray, constants=(LEVER, OFFSET, ODOM_ROT)) -> list[int]:
+    """An elimination order for the flight graph: keyframe by keyframe (pose, velocity, bias, then
+    the receiver biases of its fixes), the constants last. It fills in no more than COLAMD's and
+    costs nothing to compute, where COLAMD's time grows faster than the flight when variables are
+    tied to every fix."""
+    present = graph.values
+    by_keyframe: dict[int, list[int]] = {}
+    for j, k in enumerate(fix_keyframe):
+        if present.exists(G(j)):
+            by_keyframe.setdefault(int(k), []).append(G(j))
+    order: list[int] = []
+    k = 0
+    while present.exists(X(k)):
+        order += [X(k), V(k), B(k)] + by_keyframe.get(k, [])
+        k += 1
+    order += [c for c in constants if present.exists(c)]
+    if len(order) != present.size():
+        raise AssertionError("the chronological order misses variables of the flight graph")
+    return order
+
+
 def _robust(noise, kernel):
     if kernel.kernel == "none":
         return noise
@@ -214,9 +235,10 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
     graph = builder.build(free)
     log.info("  graph: %d keyframes, %d factors (%s)", len(start.keyframes), graph.graph.size(),
              ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
+    order = chronological(graph, start.fix_keyframe)
     result = graph.solve(max_iterations=cfg.solver.max_iterations, relative_tolerance=cfg.solver.relative_tolerance,
-                         label="flight graph")
-    cov = Covariances(result, last=[LEVER, OFFSET, ODOM_ROT])
+                         label="flight graph", ordering=order)
+    cov = Covariances(result, ordering=order)
     held: dict[str, str] = {}
     first: dict[str, np.ndarray] = {}
     if free.lever_arm:
@@ -241,7 +263,8 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
         free = Free(free.lever_arm and any(free.lever_axes), free.time_offset and "time_offset" not in held,
                     free.lever_axes)
         graph = builder.build(free, result.values)
+        order = chronological(graph, start.fix_keyframe)
         result = graph.solve(max_iterations=cfg.solver.max_iterations,
-                             relative_tolerance=cfg.solver.relative_tolerance, label="flight graph, held")
-        cov = Covariances(result, last=[LEVER, OFFSET, ODOM_ROT])
+                             relative_tolerance=cfg.solver.relative_tolerance, label="flight graph, held", ordering=order)
+        cov = Covariances(result, ordering=order)
     return FlightSolution(graph, result, cov, free, start.keyframes, start.fix_keyframe, held, first)
