@@ -121,11 +121,11 @@ def test_result_files(flight):
 
 
 def test_normalised_errors_have_the_spread_the_covariance_claims(tmp_path):
-    """Over 12 seeds of one-minute flights the lever arm's and time offset's squared normalised
-    errors add up to a chi-square of 48 degrees of freedom (two-sided 99% bounds)."""
+    """Over 20 seeds of one-minute flights the lever arm's and time offset's squared normalised
+    errors add up to a chi-square of 80 degrees of freedom (two-sided 99% bounds)."""
     d2 = []
     logging.getLogger("calibgraph").setLevel(logging.WARNING)
-    for seed in range(12):
+    for seed in range(20):
         sim = _simulate(tmp_path, f"s{seed}", f"seed={100 + seed}", "duration_s=60", "outputs=[tlog]")
         ctx = run("flight", [InputSpec(sim / "session.tlog")], tmp_path / f"o{seed}",
                   MATCHED + ["gps.lever_arm.estimate=true", "gps.time_offset.estimate=true"])
@@ -135,4 +135,4 @@ def test_normalised_errors_have_the_spread_the_covariance_claims(tmp_path):
                   (g["time_offset_s"] - truth["time_offset_s"]) / g["time_offset_sigma_s"]]
         d2.append(z ** 2)
     total = float(np.sum(d2))
-    assert 25.0 < total < 78.6, np.round(np.array(d2), 2)  # chi2(48): 0.5% and 99.5% quantiles
+    assert 51.2 < total < 116.3, np.round(np.array(d2), 2)  # chi2(80): 0.5% and 99.5% quantiles
