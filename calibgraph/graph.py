@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from calibgraph import _core
 from calibgraph.errors import ObservabilityError
 from calibgraph.solver import SolveResult, levenberg_marquardt
 
@@ -139,59 +140,41 @@ class Covariances:
             raise ObservabilityError(f"the graph is not determined by the data ({_short(exc)}); the log lacks "
                                      "motion or absolute measurements for some state") from None
         self._marginal: dict[int, np.ndarray] = {}
-        self._joint: dict[int, tuple[dict[int, np.ndarray], np.ndarray]] = {}  # frontal -> over [frontal, parents]
-        conditionals = [net.at(i) for i in range(net.size())]
+        self._joint: list[tuple[dict[int, np.ndarray], np.ndarray]] = []  # the constants' joints
+        n = net.size()
+        conditionals = [net.at(i) for i in range(n)]
         keys = [list(c.keys()) for c in conditionals]
         position = {k[0]: i for i, k in enumerate(keys)}
-        # The elimination tree: a conditional's parent is its separator's first-eliminated variable;
-        # by chordality the rest of its separator lies in that parent's separator, so the joint
-        # covariance kept for the parent holds every block a child needs.
-        parent = [min(k[1:], key=position.__getitem__) if len(k) > 1 else None for k in keys]
-        self._waiting: dict[int, int] = {}
-        for p in parent:
-            if p is not None:
-                self._waiting[p] = self._waiting.get(p, 0) + 1
-        self._keep = set(last)
-        for i in reversed(range(len(conditionals))):
-            self._recover(conditionals[i], keys[i], parent[i])
-
-    def _recover(self, cond, keys: list[int], parent: int | None) -> None:
-        frontal, parents = keys[0], keys[1:]
-        R = np.asarray(cond.R())
-        S = np.asarray(cond.S()) if parents else None
-        model = cond.get_model()
-        if model is not None and not model.isUnit():
-            w = 1.0 / np.asarray(model.sigmas())
-            R = w[:, None] * R
-            S = None if S is None else w[:, None] * S
-        if not np.all(np.abs(np.diag(R)) > 0):
-            raise ObservabilityError(f"variable {gtsam.DefaultKeyFormatter(frontal)} is not determined by the data")
-        Rinv = np.linalg.inv(R)
-        d = len(R)
-        if not parents:
-            sigma_ff = Rinv @ Rinv.T
-            self._marginal[frontal] = sigma_ff
-            self._joint[frontal] = ({frontal: np.arange(d)}, sigma_ff)
-            return
-        slots, full = self._joint[parent]
-        idx = np.concatenate([slots[k] for k in parents])
-        sigma_ss = full[np.ix_(idx, idx)]
-        sigma_fs = -Rinv @ (S @ sigma_ss)
-        sigma_ff = Rinv @ (Rinv.T - S @ sigma_fs.T)
-        sigma_ff = 0.5 * (sigma_ff + sigma_ff.T)
-        self._marginal[frontal] = sigma_ff
-        if frontal in self._waiting or frontal in self._keep:  # a later conditional reads this joint
-            out, offset = {frontal: np.arange(d)}, d
-            for k in parents:
-                n = len(slots[k])
-                out[k] = np.arange(offset, offset + n)
-                offset += n
-            joint = np.empty((offset, offset))
-            joint[:d, :d], joint[:d, d:], joint[d:, :d], joint[d:, d:] = sigma_ff, sigma_fs, sigma_fs.T, sigma_ss
-            self._joint[frontal] = (out, joint)
-        self._waiting[parent] -= 1
-        if self._waiting[parent] == 0 and parent not in self._keep:
-            del self._joint[parent]  # every child has read it
+        dims = np.array([self._dims[k[0]] for k in keys], dtype=np.int64)
+        parents = np.array([position[p] for k in keys for p in k[1:]], dtype=np.int64)
+        parent_offsets = np.r_[0, np.cumsum([len(k) - 1 for k in keys])].astype(np.int64)
+        Rs, Ss = [], []
+        for cond, k in zip(conditionals, keys):
+            R = np.asarray(cond.R())
+            S = np.asarray(cond.S()) if len(k) > 1 else np.zeros((len(R), 0))
+            model = cond.get_model()
+            if model is not None and not model.isUnit():  # whiten: the recovery wants unit noise
+                w = 1.0 / np.asarray(model.sigmas())
+                R, S = w[:, None] * R, w[:, None] * S
+            Rs.append(R.ravel())
+            Ss.append(S.ravel())
+        R_offsets = np.r_[0, np.cumsum([len(r) for r in Rs])].astype(np.int64)
+        S_offsets = np.r_[0, np.cumsum([len(x) for x in Ss])].astype(np.int64)
+        keep = np.array([position[c] for c in last], dtype=np.int64)
+        try:
+            flat, joints = _core.recover_covariances(dims, parents, parent_offsets, np.concatenate(Rs), R_offsets,
+                                                     np.concatenate(Ss), S_offsets, keep)
+        except ValueError as exc:
+            raise ObservabilityError(f"the graph is not determined by the data ({exc})") from None
+        for i, k in enumerate(keys):
+            d = dims[i]
+            self._marginal[k[0]] = flat[R_offsets[i]:R_offsets[i + 1]].reshape(d, d)
+        for _, members, matrix in joints:
+            slots, offset = {}, 0
+            for m in members:
+                slots[keys[m][0]] = np.arange(offset, offset + dims[m])
+                offset += dims[m]
+            self._joint.append((slots, np.asarray(matrix).reshape(offset, offset)))
 
     def of(self, key: int) -> np.ndarray:
         cov = self._marginal.get(key)
@@ -207,7 +190,7 @@ class Covariances:
     def joint(self, keys: list[int]) -> np.ndarray:
         """The joint covariance of variables that share a conditional (the constants, eliminated
         last, always do)."""
-        for slots, full in self._joint.values():
+        for slots, full in self._joint:
             if all(k in slots for k in keys):
                 idx = np.concatenate([slots[k] for k in keys])
                 return full[np.ix_(idx, idx)]

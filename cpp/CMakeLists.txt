@@ -26,7 +26,8 @@ nanobind_add_module(_core NB_STATIC
   src/static_detector.cpp
   src/triad_norm.cpp
   src/gyro_integration.cpp
-  src/gps_arm.cpp)
+  src/gps_arm.cpp
+  src/covariance_recovery.cpp)
 target_include_directories(_core PRIVATE src)
 find_package(Threads REQUIRED)
 target_link_libraries(_core PRIVATE Eigen3::Eigen Threads::Threads)
