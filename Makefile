@@ -1,6 +1,7 @@
 # make demo  - create .venv if missing, install calibgraph, calibrate the bundled real recording
 # make test  - install (with test extras) if needed, run the test suite
 # make bench - time the calibration against the reference implementation's numbers
+# make bench-flight - the flight graph on simulated flights, beside GTSAM's own optimizer
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -8,7 +9,7 @@ STAMP  := $(VENV)/.calibgraph-installed
 SOURCES := pyproject.toml $(shell find calibgraph factors pipelines readers configs cpp -type f -not -path '*/__pycache__/*')
 DEMO_OUT ?= demo-out
 
-.PHONY: install demo test bench bench-ingest clean
+.PHONY: install demo test bench bench-ingest bench-flight clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +38,9 @@ bench: $(STAMP)
 
 bench-ingest: $(STAMP)
 	$(BIN)/python bench/ingest.py
+
+bench-flight: $(STAMP)
+	$(BIN)/python bench/flight.py
 
 clean:
 	rm -rf build $(DEMO_OUT) $(STAMP)
