@@ -33,6 +33,19 @@ def measurement_data(z, omega, f, tau0: float, gravity: float) -> np.ndarray:
                                       float(tau0), float(gravity)])
 
 
+def config_parts(bindings: Mapping[str, Binding], params: Mapping[str, Any]):
+    """What a GPS factor's config entry gives: a slot per optional role (its variable, or the
+    value in ``params``), the measurement data and the noise model."""
+    def slot(role: str, default) -> Slot:
+        b = bindings.get(role)
+        return Slot.of(b.key, b.value) if b is not None else Slot.of(None, params.get(role, default))
+
+    data = measurement_data(params["z"], params.get("omega", np.zeros(3)), params.get("f", [0, 0, -9.80665]),
+                            params.get("tau0", 0.0), params.get("gravity", 9.80665))
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.broadcast_to(np.asarray(params["sigma"], float), (3,)).copy())
+    return slot, data, noise
+
+
 def _custom(noise, keys_cols, evaluate):
     """A CustomFactor over the variable slots in ``keys_cols`` [(key, columns of the C++ output)]."""
     keys = [k for k, _ in keys_cols]
@@ -99,12 +112,6 @@ class GpsPositionFactor(Factor):
 
     @classmethod
     def from_config(cls, bindings: Mapping[str, Binding], params: Mapping[str, Any]) -> "GpsPositionFactor":
-        def slot(role: str, default) -> Slot:
-            b = bindings.get(role)
-            return Slot.of(b.key, b.value) if b is not None else Slot.of(None, params.get(role, default))
-
-        data = measurement_data(params["z"], params.get("omega", np.zeros(3)), params.get("f", [0, 0, -9.80665]),
-                                params.get("tau0", 0.0), params.get("gravity", 9.80665))
-        noise = gtsam.noiseModel.Diagonal.Sigmas(np.broadcast_to(np.asarray(params["sigma"], float), (3,)).copy())
+        slot, data, noise = config_parts(bindings, params)
         return cls(bindings["pose"].key, bindings["velocity"].key, slot("lever_arm", np.zeros(3)),
                    slot("time_offset", [0.0]), slot("bias", np.zeros(3)), data, noise)

@@ -8,7 +8,7 @@ import gtsam
 import numpy as np
 
 from calibgraph import _core
-from calibgraph.factors.gps_position import Slot, _custom, measurement_data
+from calibgraph.factors.gps_position import Slot, _custom, config_parts
 from calibgraph.factors.registry import Binding, Factor, Variable
 
 
@@ -53,12 +53,6 @@ class GpsVelocityFactor(Factor):
 
     @classmethod
     def from_config(cls, bindings: Mapping[str, Binding], params: Mapping[str, Any]) -> "GpsVelocityFactor":
-        def slot(role: str, default) -> Slot:
-            b = bindings.get(role)
-            return Slot.of(b.key, b.value) if b is not None else Slot.of(None, params.get(role, default))
-
-        data = measurement_data(params["z"], params.get("omega", np.zeros(3)), params.get("f", [0, 0, -9.80665]),
-                                params.get("tau0", 0.0), params.get("gravity", 9.80665))
-        noise = gtsam.noiseModel.Diagonal.Sigmas(np.broadcast_to(np.asarray(params["sigma"], float), (3,)).copy())
+        slot, data, noise = config_parts(bindings, params)
         return cls(bindings["pose"].key, bindings["velocity"].key, slot("lever_arm", np.zeros(3)),
                    slot("time_offset", [0.0]), data, noise)

@@ -63,17 +63,10 @@ def chi2_pdf(x: np.ndarray, dof: int = 3) -> np.ndarray:
 def reference_track(st, data) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The autopilot's own track (``reference``: px, py, pz NED in its frame) moved into ours by
     the mean offset over the keyframes both cover: (t, p (N, 3), offset)."""
-    ref = data.reference
-    if ref is None or ref.count < 5 or ref.values.shape[1] < 3:
+    overlap = flight_results.reference_overlap(st, data)
+    if overlap is None:
         return None
-    ok = np.isfinite(ref.values[:, :3]).all(axis=1)
-    rt, rp = ref.t[ok], ref.values[ok, :3]
-    if len(rt) < 5:
-        return None
-    inside = (st.t >= rt[0]) & (st.t <= rt[-1])
-    if inside.sum() < 5:
-        return None
-    theirs = np.column_stack([np.interp(st.t[inside], rt, rp[:, i]) for i in range(3)])
+    rt, rp, inside, theirs = overlap
     offset = (st.p[inside] - theirs).mean(axis=0)
     return rt, rp + offset, offset
 

@@ -108,11 +108,12 @@ def _sigmas(factor) -> np.ndarray:
     return np.asarray(noise.sigmas())
 
 
-def reference_comparison(st: States, data: FlightData) -> dict | None:
-    """The track against the autopilot's own estimate (``reference`` stream: px, py, pz NED in its
-    own local frame), after removing the mean offset between the two frames."""
+def reference_overlap(st: States, data: FlightData):
+    """The autopilot's own track (``reference``: px, py, pz NED in its own local frame) where it is
+    finite, and where the keyframes lie within it: ``(t, p, inside, p at the inside keyframes)``,
+    or None when they hardly overlap."""
     ref = data.reference
-    if ref is None or ref.count < 5:
+    if ref is None or ref.count < 5 or ref.values.shape[1] < 3:
         return None
     ok = np.isfinite(ref.values[:, :3]).all(axis=1)
     rt, rp = ref.t[ok], ref.values[ok, :3]
@@ -121,13 +122,21 @@ def reference_comparison(st: States, data: FlightData) -> dict | None:
     inside = (st.t >= rt[0]) & (st.t <= rt[-1])
     if inside.sum() < 5:
         return None
-    ours = st.p[inside]
-    theirs = np.column_stack([np.interp(st.t[inside], rt, rp[:, i]) for i in range(3)])
-    diff = ours - theirs
+    return rt, rp, inside, np.column_stack([np.interp(st.t[inside], rt, rp[:, i]) for i in range(3)])
+
+
+def reference_comparison(st: States, data: FlightData) -> dict | None:
+    """The track against the autopilot's own estimate, after removing the mean offset between
+    the two local frames."""
+    overlap = reference_overlap(st, data)
+    if overlap is None:
+        return None
+    _, _, inside, theirs = overlap
+    diff = st.p[inside] - theirs
     diff -= diff.mean(axis=0)
     horizontal = np.hypot(diff[:, 0], diff[:, 1])
     return {
-        "source": ref.source,
+        "source": data.reference.source,
         "keyframes_compared": int(inside.sum()),
         "horizontal_rms_m": float(np.sqrt(np.mean(horizontal ** 2))),
         "horizontal_max_m": float(horizontal.max()),
