@@ -136,3 +136,16 @@ def test_normalised_errors_have_the_spread_the_covariance_claims(tmp_path):
         d2.append(z ** 2)
     total = float(np.sum(d2))
     assert 51.2 < total < 116.3, np.round(np.array(d2), 2)  # chi2(80): 0.5% and 99.5% quantiles
+
+
+def test_ros_bag_of_the_same_flight_gives_the_same_answer(flight, tmp_path):
+    """The simulator's ROS bag holds the same flight in REP 103's frames (IMU in FLU, velocity in
+    ENU): read and turned into FRD/NED, it gives the tlog's answer."""
+    sim, ctx, _ = flight
+    bag = run("flight", [InputSpec(sim / "session.bag")], tmp_path / "bag", MATCHED)
+    a, b = ctx.results["flight"]["gps"], bag.results["flight"]["gps"]
+    assert any("FLU" in n for n in bag.dataset.notes)
+    # the bag's receiver gives vertical velocity too, which the tlog's GPS_RAW_INT has not
+    assert (np.abs(np.subtract(b["lever_arm"], a["lever_arm"])) < 0.5 * np.array(a["lever_arm_sigma"])).all()
+    assert abs(b["time_offset_s"] - a["time_offset_s"]) < 0.5 * a["time_offset_sigma_s"]
+    np.testing.assert_allclose(bag.results["flight_states"].q, ctx.results["flight_states"].q, atol=2e-3)
