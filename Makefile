@@ -1,4 +1,4 @@
-# make demo  - create .venv if missing, install calibgraph, calibrate the bundled real recording
+# make demo  - create .venv if missing, install calibgraph, calibrate the bundled real recordings (IMU bench, PX4 flight)
 # make test  - install (with test extras) if needed, run the test suite
 # make bench - time the calibration against the reference implementation's numbers
 # make bench-flight - the flight graph on simulated flights, beside GTSAM's own optimizer
@@ -28,6 +28,7 @@ demo: $(STAMP)
 	  --set gravity=9.81744 --set static.init_duration=50 \
 	  --reference tests/data/xsens/factory_calibration.yaml \
 	  --out $(DEMO_OUT)
+	$(BIN)/calibgraph run flight --input tests/data/px4/esc_status_log.ulg --out $(DEMO_OUT)-flight
 
 test: $(STAMP)
 	$(BIN)/pytest -q
@@ -43,4 +44,4 @@ bench-flight: $(STAMP)
 	$(BIN)/python bench/flight.py
 
 clean:
-	rm -rf build $(DEMO_OUT) $(STAMP)
+	rm -rf build $(DEMO_OUT) $(DEMO_OUT)-flight $(STAMP)
