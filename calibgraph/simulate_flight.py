@@ -63,7 +63,7 @@ from pydantic import Field, model_validator
 from calibgraph.config import Strict, load_raw, validate
 from calibgraph.output import atomic_directory, dump_yaml
 
-LOG_START_UNIX = 1.7e9  # s: tlog record times and ROS header stamps are this + t
+LOG_START_UNIX = 1.7e9  # s: tlog record times, ROS header stamps and the bin's GPS week/time are this + t
 ALIAS = "simulate_flight"  # the packaged config `calibgraph simulate flight` names
 TRUTH_CSV_HEADER = ("t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,bax,bay,baz,bgx,bgy,bgz,gps_bn,gps_be,gps_bd")
 GPS_BIAS_KNOT_HZ = 100.0
@@ -125,7 +125,7 @@ class FlightSimulateConfig(Strict):
     gps: FlightGpsConfig = Field(default_factory=FlightGpsConfig)
     origin: OriginConfig = Field(default_factory=OriginConfig)
     trajectory: TrajectoryConfig = Field(default_factory=TrajectoryConfig)
-    outputs: list[Literal["tlog", "bag"]] = Field(default_factory=lambda: ["tlog", "bag"])
+    outputs: list[Literal["tlog", "bag", "bin"]] = Field(default_factory=lambda: ["tlog", "bag"])
 
     @model_validator(mode="after")
     def _flight_fits(self):
@@ -671,6 +671,42 @@ def write_bag(path: Path, s: FlightSession) -> int:
     return len(records)
 
 
+GPS_EPOCH_UNIX = 315964800.0  # 1980-01-06T00:00:00Z
+GPS_LEAP_S = 18.0  # GPS - UTC since 2017
+
+
+def write_bin(path: Path, s: FlightSession, *, vertical_velocity: bool = True) -> int:
+    """An ArduPilot DataFlash log (current firmware's formats, with FMTU units): IMU per IMU sample
+    (TimeUS = t, GyrX.. rad/s, AccX.. m/s^2, body FRD, float32), GPS per fix (TimeUS = stamp, Status 3,
+    GMS/GWk from LOG_START_UNIX + t, Lat/Lng 1e-7 deg, Alt cm (the ellipsoidal height: Und 0),
+    Spd m/s, GCrs deg, VZ m/s positive down) and the GPA logged with it (HAcc, VAcc, SAcc: the
+    simulated 1-sigma figures; VV 1: vertical velocity given, or 0 with ``vertical_velocity=False``,
+    a receiver without it, which readers take as no vd, as in the tlog), in time order. Returns the
+    records written (FMT and unit records included)."""
+    from calibgraph.readers.mavlink_writer import write_dataflash
+
+    g, rate = s.config.gps, int(round(s.config.imu.rate_hz))
+    imu_us = _usec(s.imu_t).tolist()
+    records: list[tuple[int, int, tuple[str, tuple]]] = [
+        (u, 0, ("IMU", (u, 0, *gy, *ac, 0, 0, 25.0, 1, 1, rate, rate)))
+        for u, gy, ac in zip(imu_us, s.gyro.tolist(), s.accel.tolist())]
+    vn, ve, vd = s.gps_vel_ned.T
+    speed = np.hypot(vn, ve)
+    course = np.degrees(np.arctan2(ve, vn)) % 360.0
+    gps_s = LOG_START_UNIX + s.gps_t - GPS_EPOCH_UNIX + GPS_LEAP_S
+    week = np.floor(gps_s / 604800.0)
+    tow_ms = _int((gps_s - week * 604800.0) * 1e3)
+    delta_ms = int(round(1e3 / g.rate_hz))
+    for i, u in enumerate(_usec(s.gps_t).tolist()):
+        lat, lon, h = s.gps_llh[i].tolist()
+        records.append((u, 1, ("GPS", (u, 0, 3, int(tow_ms[i]), int(week[i]), 14, 0.8, lat, lon, h,
+                                       float(speed[i]), float(course[i]), float(vd[i]), 0.0, 1))))
+        records.append((u, 2, ("GPA", (u, 0, 1.2, g.sigma_h_m, g.sigma_v_m, g.velocity_sigma, 0.0,
+                                       int(vertical_velocity), u // 1000, delta_ms, 0.0, 0))))
+    records.sort(key=lambda r: (r[0], r[1]))
+    return write_dataflash(path, (m for _, _, m in records))
+
+
 def write_truth_csv(path: Path, s: FlightSession) -> int:
     """One row per GPS stamp t: the state at t (IMU position, velocity, attitude, IMU biases) and the
     GPS bias process b_p at t."""
@@ -708,6 +744,9 @@ CONVENTIONS = {
     "bag": "ROS 1, REP-103: /imu/data sensor_msgs/Imu in body FLU (x forward, y left, z up: FRD with y and z "
            "negated; at rest z reads +g), /fix sensor_msgs/NavSatFix (ellipsoidal altitude, ENU covariance), "
            "/fix_velocity geometry_msgs/TwistStamped (ENU: east, north, up); header stamps LOG_START_UNIX + t",
+    "bin": "ArduPilot DataFlash: IMU (FRD, GyrX.. rad/s, AccX.. m/s^2, float32, TimeUS = t * 1e6), GPS (TimeUS = "
+           "stamp * 1e6, Status 3, Lat/Lng 1e-7 deg, Alt cm ellipsoidal (in the MSL field; Und 0), Spd m/s, GCrs deg, "
+           "VZ m/s positive down) and GPA (HAcc, VAcc, SAcc the simulated 1-sigma, VV 1) with each fix",
     "truth_csv": "one row per GPS stamp t: the IMU's state at t (p NED, v NED, q body to world, IMU biases) and the "
                  "GPS bias b_p(t) (n, e, d)",
 }
@@ -749,8 +788,8 @@ def load_config(spec: str | Path = ALIAS, overrides: Sequence[str] = ()) -> Flig
 
 
 def simulate_flight_from_config(spec: str | Path | dict, out: Path, overrides: Sequence[str] = ()) -> list[Path]:
-    """Write ``session.tlog``, ``session.bag`` (per ``outputs``), ``truth.csv`` and ``truth.yaml`` into
-    the folder ``out``, atomically. Returns the paths written."""
+    """Write ``session.tlog``, ``session.bag``, ``session.bin`` (per ``outputs``), ``truth.csv`` and
+    ``truth.yaml`` into the folder ``out``, atomically. Returns the paths written."""
     cfg = FlightSimulateConfig.model_validate(spec) if isinstance(spec, dict) else load_config(spec, overrides)
     session = simulate_flight(cfg)
     names = []
@@ -761,6 +800,9 @@ def simulate_flight_from_config(spec: str | Path | dict, out: Path, overrides: S
         if "bag" in cfg.outputs:
             write_bag(tmp / "session.bag", session)
             names.append("session.bag")
+        if "bin" in cfg.outputs:
+            write_bin(tmp / "session.bin", session)
+            names.append("session.bin")
         write_truth_csv(tmp / "truth.csv", session)
         (tmp / "truth.yaml").write_text(dump_yaml(truth_yaml(session)), encoding="utf-8")
         names += ["truth.csv", "truth.yaml"]

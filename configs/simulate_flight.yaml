@@ -1,7 +1,7 @@
 simulate: flight
 # A simulated multicopter flight with known truth: IMU + GPS (calibgraph simulate flight).
 #   calibgraph simulate flight --out sim/ --set duration_s=300 --set gps.time_offset_s=0.1
-# Writes session.tlog, session.bag, truth.csv and truth.yaml (the frames and conventions in words).
+# Writes session.tlog, session.bag (session.bin: see outputs), truth.csv, truth.yaml (frames and conventions in words).
 # World NED about `origin`, body FRD, gravity g_w = [0, 0, +g], quaternions Hamilton [w, x, y, z]
 # body to world, time in s on the log clock (= the IMU clock = the truth's time, from 0).
 #   accelerometer:  f_b = R^T (a_w - g_w) + b_a + n_a     (still and level: [0, 0, -g])
@@ -47,4 +47,6 @@ trajectory:
   max_speed: 6.0             # m/s, bound on the horizontal path's speed
   max_accel: 3.0             # m/s^2, bound on the horizontal path's acceleration (tilts to about 17 deg)
   yaw_rate_deg_s: 15.0       # deg/s, the constant part of the turn rate (sign drawn at random)
-outputs: [tlog, bag]         # tlog: session.tlog (MAVLink); bag: session.bag (ROS 1); truth.csv, truth.yaml always
+outputs: [tlog, bag]         # tlog: session.tlog (MAVLink); bag: session.bag (ROS 1); truth.csv, truth.yaml always;
+                             # bin: session.bin, an ArduPilot DataFlash log: IMU (FRD, rad/s, m/s^2), GPS (Lat/Lng,
+                             # Alt ellipsoidal, Spd, GCrs, VZ down) and GPA (HAcc, VAcc, VV) per fix
