@@ -38,8 +38,9 @@ imu:
   gyro_noise_density: auto      # rad/s/sqrt(Hz) (angle random walk)
   accel_random_walk: 0.0003     # m/s^3/sqrt(Hz): strength of the accelerometer bias random walk
   gyro_random_walk: 2.0e-05     # rad/s^2/sqrt(Hz): strength of the gyroscope bias random walk
-  accel_bias_sigma: 0.5         # m/s^2: prior 1-sigma of the first accelerometer bias (without --prior imu)
-  gyro_bias_sigma: 0.05         # rad/s: prior 1-sigma of the first gyroscope bias (without --prior imu)
+  accel_bias_sigma: 0.5         # m/s^2: prior 1-sigma of the first accelerometer bias (its turn-on
+                                # repeatability; with --prior imu added to the bench's sigma of b)
+  gyro_bias_sigma: 0.05         # rad/s: the same for the gyroscope
   body_frame: auto              # axes of the logged IMU: FRD, FLU (ROS REP 103), or auto (FLU for ROS bags)
   still:                        # the first still period: roll, pitch and the gyroscope bias start there
     window_s: 0.5               # s: windows whose per-axis standard deviations are tested

@@ -27,10 +27,13 @@ class Slot:
         return self.value if self.key is None else np.ascontiguousarray(values.atVector(self.key), dtype=float)
 
 
-def measurement_data(z, omega, f, tau0: float, gravity: float) -> np.ndarray:
-    """The constant part of one GPS factor: ``[z (3), omega (3), f (3), tau0, g]``."""
-    return np.ascontiguousarray(np.r_[np.asarray(z, float), np.asarray(omega, float), np.asarray(f, float),
-                                      float(tau0), float(gravity)])
+def measurement_data(z, omega, f, tau0: float, gravity: float, df=None) -> np.ndarray:
+    """The constant part of one GPS factor: ``[z (3), ω (3), f (3), tau0, g, c (3)]`` with
+    ``c = ω × f + ḟ`` (``df``: the specific force's rate of change in the body, measured; None:
+    zero, a force fixed in the body as a multicopter's thrust)."""
+    omega, f = np.asarray(omega, float), np.asarray(f, float)
+    c = np.cross(omega, f) + (np.zeros(3) if df is None else np.asarray(df, float))
+    return np.ascontiguousarray(np.r_[np.asarray(z, float), omega, f, float(tau0), float(gravity), c])
 
 
 def config_parts(bindings: Mapping[str, Binding], params: Mapping[str, Any]):
@@ -69,7 +72,11 @@ class GpsPositionFactor(Factor):
     late), so the keyframe state at ``t_k`` is carried over ``τ`` with the rate ``ω`` and the
     specific force ``f`` the IMU measured there (body frame, bias-corrected):
 
-        R(τ) = R Exp(ω τ),   p(τ) = p + v τ + ½ τ² (R f + g),   g = [0, 0, g] (NED)
+        R(τ) = R Exp(ω τ),   p(τ) = p + v τ + ½ τ² (R f + g) + ⅙ τ³ R c,   g = [0, 0, g] (NED)
+
+    with ``c = ω × f + ḟ`` the world acceleration's rate of change seen in the body, from the
+    IMU around the keyframe (a multicopter's thrust turns with the body: holding the world
+    acceleration fixed over ``τ`` would look like a vertical lever-arm error of ``-½ g τ²``)
 
     ``r`` is the antenna's lever arm in the body frame (FRD) and ``b`` the receiver's position
     bias (NED), a random walk ``ḃ = n_b`` held by between-factors on consecutive bias states.

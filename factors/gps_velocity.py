@@ -18,7 +18,7 @@ class GpsVelocityFactor(Factor):
     The receiver's velocity (NED, from Doppler) is the antenna's: the body velocity plus the
     lever arm ``r`` turning with the body rate ``ω``, at the same true time ``t_s - δt`` as the
     position fix (see :class:`~calibgraph.factors.gps_position.GpsPositionFactor`), with
-    ``v(τ) = v + τ (R f + g)`` and ``R(τ) = R Exp(ω τ)``. Components the receiver does not give
+    ``v(τ) = v + τ (R f + g) + ½ τ² R c`` (``c = ω × f + ḟ``) and ``R(τ) = R Exp(ω τ)``. Components the receiver does not give
     (a MAVLink GPS_RAW_INT has no vertical speed) are left out by the noise model. Error and
     Jacobians in C++ (``cpp/src/gps_arm.cpp``).
     """

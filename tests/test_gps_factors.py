@@ -115,7 +115,9 @@ def test_time_offset_against_an_independent_motion():
     values.insert(X, gtsam.Pose3(gtsam.Rot3(R), p))
     values.insert(V, v)
     values.insert(D, np.array([lag]))
-    data = measurement_data(z, axis * w, f, 0.0, G)
+    # a constant world acceleration seen by a turning body: f changes as -ω × f in the body
+    df = -np.cross(axis * w, f)
+    data = measurement_data(z, axis * w, f, 0.0, G, df)
     factor = GpsPositionFactor(X, V, Slot.of(None, arm), Slot.of(D, 0), Slot.of(None, np.zeros(3)), data,
                                gtsam.noiseModel.Unit.Create(3)).gtsam_factor()
     assert np.abs(factor.unwhitenedError(values)).max() < 1e-9  # constant ω and a: the carry is exact
@@ -123,8 +125,47 @@ def test_time_offset_against_an_independent_motion():
     wrong.update(D, np.array([-lag]))  # the opposite sign of the offset misses by 2 v δt
     assert np.linalg.norm(factor.unwhitenedError(wrong)) > 0.5
     vel = GpsVelocityFactor(X, V, Slot.of(None, arm), Slot.of(D, 0), measurement_data(
-        v_fix + R_fix @ np.cross(axis * w, arm), axis * w, f, 0.0, G), gtsam.noiseModel.Unit.Create(3)).gtsam_factor()
+        v_fix + R_fix @ np.cross(axis * w, arm), axis * w, f, 0.0, G, df),
+        gtsam.noiseModel.Unit.Create(3)).gtsam_factor()
     assert np.abs(vel.unwhitenedError(values)).max() < 1e-9
+
+
+def test_time_offset_with_a_thrust_that_turns_with_the_body():
+    """A multicopter: the specific force is fixed in the body (thrust) while the body turns, so the
+    world acceleration turns too. Integrated finely, the fix at t - δt is predicted from the state
+    at t to the order of τ⁴; holding the world acceleration fixed instead misses by ½ τ² |ω × f| in
+    velocity, which looks like a vertical lever-arm error."""
+    axis = np.array([0.6, 0.2, 0.3]) / np.linalg.norm([0.6, 0.2, 0.3])
+    w, f_b, arm, lag = 1.2, np.array([0.0, 0.0, -11.0]), np.array([0.1, -0.05, -0.25]), 0.08
+    omega = axis * w
+    R0, p0, v0 = gtsam.Rot3.AxisAngle(axis, 0.3).matrix(), np.array([1.0, 2.0, -10.0]), np.array([3.0, -1.0, 0.5])
+    # integrate from the fix time (t - lag) forward to t, finely (RK-free: exact rotation, midpoint force)
+    n = 20000
+    h = lag / n
+    R, p, v = R0.copy(), p0.copy(), v0.copy()
+    g = np.array([0.0, 0.0, G])
+    step = gtsam.Rot3.Expmap(omega * h).matrix()
+    half = gtsam.Rot3.Expmap(omega * h / 2).matrix()
+    for _ in range(n):
+        a = (R @ half) @ f_b + g
+        p = p + v * h + 0.5 * a * h * h
+        v = v + a * h
+        R = R @ step
+    values = gtsam.Values()
+    values.insert(X, gtsam.Pose3(gtsam.Rot3(R), p))
+    values.insert(V, v)
+    values.insert(D, np.array([lag]))
+    z, zv = p0 + R0 @ arm, v0 + R0 @ np.cross(omega, arm)
+    unit = gtsam.noiseModel.Unit.Create(3)
+    pos = GpsPositionFactor(X, V, Slot.of(None, arm), Slot.of(D, 0), Slot.of(None, np.zeros(3)),
+                            measurement_data(z, omega, f_b, 0.0, G, np.zeros(3)), unit).gtsam_factor()
+    vel = GpsVelocityFactor(X, V, Slot.of(None, arm), Slot.of(D, 0),
+                            measurement_data(zv, omega, f_b, 0.0, G, np.zeros(3)), unit).gtsam_factor()
+    assert np.linalg.norm(pos.unwhitenedError(values)) < 1e-4  # τ⁴ terms: ~1e-5 m
+    assert np.linalg.norm(vel.unwhitenedError(values)) < 2e-3  # τ³ terms
+    fixed_world = GpsVelocityFactor(X, V, Slot.of(None, arm), Slot.of(D, 0),
+                                    measurement_data(zv, omega, f_b, 0.0, G, -np.cross(omega, f_b)), unit).gtsam_factor()
+    assert np.linalg.norm(fixed_world.unwhitenedError(values)) > 0.02  # ½ τ² |ω × f| = 0.035 m/s
 
 
 @pytest.mark.parametrize("seed", range(5))

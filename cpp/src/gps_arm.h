@@ -6,8 +6,11 @@
 // (omega, f: body frame, bias-corrected):
 //
 //     R(tau) = R Exp(omega tau)
-//     p(tau) = p + v tau + 1/2 tau^2 (R f + g)                 (g = [0, 0, g] in NED)
-//     v(tau) = v + tau (R f + g)
+//     v(tau) = v + tau (R f + g) + 1/2 tau^2 R c                 (g = [0, 0, g] in NED)
+//     p(tau) = p + v tau + 1/2 tau^2 (R f + g) + 1/6 tau^3 R c
+//
+// with c = omega x f + df/dt, the world acceleration's rate of change seen in the body (a
+// multicopter's thrust turns with it: c = omega x f; a constant world acceleration: c = 0).
 //
 // Position: e = p(tau) + R(tau) r + b - z
 // Velocity: e = v(tau) + R(tau) (omega x r) - z
@@ -18,7 +21,7 @@
 
 namespace calibgraph {
 
-// T: 4x4 row-major pose (body to world); v, r, b: 3; dt: scalar; data: [z(3), omega(3), f(3), tau0, g].
+// T: 4x4 row-major pose (body to world); v, r, b: 3; dt: scalar; data: [z(3), omega(3), f(3), tau0, g, c(3)].
 // out: 3 x 17 row-major: column 0 the error, 1-6 d/dpose, 7-9 d/dv, 10-12 d/dr, 13 d/ddt, 14-16 d/db.
 void gps_position_arm(const double* T, const double* v, const double* r, double dt, const double* b,
                       const double* data, double* out);

@@ -150,7 +150,7 @@ NB_MODULE(_core, mod) {
       [](Array2 T, Array1 v, Array1 r, double dt, Array1 b, Array1 data) {
         require(T.shape(0) == 4 && T.shape(1) == 4, "T must have shape (4, 4)");
         require(v.shape(0) == 3 && r.shape(0) == 3 && b.shape(0) == 3, "v, r and b must have 3 entries");
-        require(data.shape(0) == 11, "data must be [z(3), omega(3), f(3), tau0, g]");
+        require(data.shape(0) == 14, "data must be [z(3), omega(3), f(3), tau0, g, c(3)]");
         Out2 out = new_out2(3, 17);
         calibgraph::gps_position_arm(T.data(), v.data(), r.data(), dt, b.data(), data.data(), out.data());
         return out;
@@ -163,7 +163,7 @@ NB_MODULE(_core, mod) {
       [](Array2 T, Array1 v, Array1 r, double dt, Array1 data) {
         require(T.shape(0) == 4 && T.shape(1) == 4, "T must have shape (4, 4)");
         require(v.shape(0) == 3 && r.shape(0) == 3, "v and r must have 3 entries");
-        require(data.shape(0) == 11, "data must be [z(3), omega(3), f(3), tau0, g]");
+        require(data.shape(0) == 14, "data must be [z(3), omega(3), f(3), tau0, g, c(3)]");
         Out2 out = new_out2(3, 14);
         calibgraph::gps_velocity_arm(T.data(), v.data(), r.data(), dt, data.data(), out.data());
         return out;

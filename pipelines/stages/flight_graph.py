@@ -43,6 +43,14 @@ LEVER, OFFSET, ODOM_ROT = L(0), D(0), O(0)
 
 
 HELD_SIGMA = 1e-6  # prior sigma (m) that holds a lever-arm axis at its prior value
+# The lever arm and time offset are one constant each, but a variable tied to every fix makes
+# GTSAM's elimination tree walk the whole flight for each of those factors (its root search has
+# no path compression), so the time per iteration grows faster than the flight. Each segment of
+# SEGMENT_S seconds has its own copy, tied to the next by a between-factor a million times
+# stiffer than anything the data say: the same constant, found in time linear in the flight.
+SEGMENT_S = 30.0
+TIE_LEVER = gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)  # m
+TIE_OFFSET = gtsam.noiseModel.Isotropic.Sigma(1, 1e-7)  # s
 
 
 @dataclass
@@ -82,6 +90,25 @@ def preintegrate(data: FlightData, keyframes: np.ndarray, params: gtsam.Preinteg
     return pims
 
 
+def force_rate(data: FlightData, t: np.ndarray, half: float = 0.1) -> np.ndarray:
+    """The specific force's rate of change in the body at times ``t``: the difference of its means
+    over the ``half`` seconds after and before, divided by ``half`` (smooths noise and vibration)."""
+    dt = np.diff(data.t, append=data.t[-1])
+    cum = np.vstack([np.zeros(3), np.cumsum(data.accel * dt[:, None], axis=0)])
+    tc = np.r_[data.t, data.t[-1] + 1e-9]
+
+    def mean(lo, hi):
+        span = np.maximum(hi - lo, 1e-9)[:, None]
+        return np.column_stack([np.interp(hi, tc, cum[:, i]) - np.interp(lo, tc, cum[:, i]) for i in range(3)]) / span
+
+    lo, hi = np.maximum(t - half, data.t[0]), np.minimum(t + half, data.t[-1])
+    after, before = mean(t, hi), mean(lo, t)
+    width = 0.5 * ((hi - t) + (t - lo))
+    rate = (after - before) / np.maximum(width, 1e-3)[:, None]
+    rate[(hi - t < 1e-6) | (t - lo < 1e-6)] = 0.0
+    return rate
+
+
 class FlightGraphBuilder:
     """Builds the graph from the data, its start values and the config; rebuilds it with some
     constants held (observability) without preintegrating again."""
@@ -100,6 +127,8 @@ class FlightGraphBuilder:
         a, w = data.imu_at(kt)
         self.f_k = a - start.accel_bias
         self.w_k = w - start.gyro_bias
+        self.segment = ((kt - kt[0]) // SEGMENT_S).astype(int)  # each keyframe's segment
+        self.df_k = force_rate(data, kt)
 
     def build(self, free: Free, values: gtsam.Values | None = None) -> Graph:
         data, start, cfg = self.data, self.start, self.cfg
@@ -116,10 +145,12 @@ class FlightGraphBuilder:
                 graph.insert(V(k), start.v[k].copy())
                 graph.insert(B(k), self.bias0)
         imu = cfg.imu
-        sa = data.calibration.accel_bias_sigma if data.calibration.accel_bias_sigma is not None else None
-        sg = data.calibration.gyro_bias_sigma if data.calibration.gyro_bias_sigma is not None else None
-        sa = np.full(3, imu.accel_bias_sigma) if sa is None else np.maximum(sa, 1e-4)
-        sg = np.full(3, imu.gyro_bias_sigma) if sg is None else np.maximum(sg, 1e-5)
+        # the turn-on bias (config) and, with a bench calibration, how well the bench knew b
+        sa, sg = np.full(3, imu.accel_bias_sigma), np.full(3, imu.gyro_bias_sigma)
+        if data.calibration.accel_bias_sigma is not None:
+            sa = np.hypot(sa, data.calibration.accel_bias_sigma)
+        if data.calibration.gyro_bias_sigma is not None:
+            sg = np.hypot(sg, data.calibration.gyro_bias_sigma)
         graph.add("prior", gtsam.PriorFactorConstantBias(B(0), gtsam.imuBias.ConstantBias(),
                                                          gtsam.noiseModel.Diagonal.Sigmas(np.r_[sa, sg])))
         graph.add("prior", gtsam.PriorFactorPose3(X(0), gtsam.Pose3(gtsam.Rot3(start.R[0]), start.p[0]),
@@ -133,17 +164,25 @@ class FlightGraphBuilder:
 
         gcfg = cfg.gps
         lever_prior = np.asarray(gcfg.lever_arm.prior, float)
+        d0 = np.array([gcfg.time_offset.prior_s])
+        segments = int(self.segment[-1]) + 1
+        for s in range(segments):  # one copy of each constant per segment, tied (see SEGMENT_S)
+            if free.lever_arm:
+                graph.insert(L(s), _start(values, L(s), lever_prior))
+                if s:
+                    graph.add("tie", gtsam.BetweenFactorPoint3(L(s - 1), L(s), np.zeros(3), TIE_LEVER))
+            if free.time_offset:
+                graph.insert(D(s), _start(values, D(s), d0))
+                if s:
+                    graph.add("tie", gtsam.BetweenFactorVector(D(s - 1), D(s), np.zeros(1), TIE_OFFSET))
         if free.lever_arm:
-            graph.insert(LEVER, values.atVector(LEVER) if values is not None and values.exists(LEVER) else lever_prior)
             sig = np.where(free.lever_axes, gcfg.lever_arm.prior_sigma_m, HELD_SIGMA)
             graph.add("prior", gtsam.PriorFactorPoint3(LEVER, lever_prior, gtsam.noiseModel.Diagonal.Sigmas(sig)))
         if free.time_offset:
-            d0 = np.array([gcfg.time_offset.prior_s])
-            graph.insert(OFFSET, values.atVector(OFFSET) if values is not None and values.exists(OFFSET) else d0)
             graph.add("prior", gtsam.PriorFactorVector(OFFSET, d0, gtsam.noiseModel.Isotropic.Sigma(
                 1, gcfg.time_offset.prior_sigma_s)))
-        lever = Slot.of(LEVER if free.lever_arm else None, lever_prior)
-        offset = Slot.of(OFFSET if free.time_offset else None, [gcfg.time_offset.prior_s])
+        levers = [Slot.of(L(s) if free.lever_arm else None, lever_prior) for s in range(segments)]
+        offsets = [Slot.of(D(s) if free.time_offset else None, d0) for s in range(segments)]
         use_bias = gcfg.bias.model == "random_walk"
         kernel = gcfg.robust
         for j, (tj, z) in enumerate(zip(data.gps_t, data.gps_ned)):
@@ -156,8 +195,9 @@ class FlightGraphBuilder:
                           gtsam.BetweenFactorPoint3(G(j - 1), G(j), np.zeros(3), noise))
             bias = Slot.of(G(j) if use_bias and j > 0 else None, np.zeros(3))
             noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(data.gps_sigma[j].copy()), kernel)
-            md = measurement_data(z, self.w_k[k], self.f_k[k], tj - kt[k], data.gravity)
-            graph.add("gps", GpsPositionFactor(X(k), V(k), lever, offset, bias, md, noise).gtsam_factor())
+            md = measurement_data(z, self.w_k[k], self.f_k[k], tj - kt[k], data.gravity, self.df_k[k])
+            seg = int(self.segment[k])
+            graph.add("gps", GpsPositionFactor(X(k), V(k), levers[seg], offsets[seg], bias, md, noise).gtsam_factor())
         if data.gps_vel is not None:
             tol = 0.5 / cfg.keyframes.rate_hz
             for tj, z in zip(data.gps_vel_t, data.gps_vel):
@@ -169,8 +209,10 @@ class FlightGraphBuilder:
                 missing = ~np.isfinite(zz)
                 zz[missing], sig[missing] = 0.0, 1e4
                 noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(sig), kernel)
-                md = measurement_data(zz, self.w_k[k], self.f_k[k], tj - kt[k], data.gravity)
-                graph.add("gps_velocity", GpsVelocityFactor(X(k), V(k), lever, offset, md, noise).gtsam_factor())
+                md = measurement_data(zz, self.w_k[k], self.f_k[k], tj - kt[k], data.gravity, self.df_k[k])
+                seg = int(self.segment[k])
+                graph.add("gps_velocity", GpsVelocityFactor(X(k), V(k), levers[seg], offsets[seg], md,
+                                                            noise).gtsam_factor())
         if data.odom_t is not None and cfg.odometry.use is not False:
             ocfg = cfg.odometry
             A0 = start.R_body_odom
@@ -192,25 +234,29 @@ class FlightGraphBuilder:
         return graph
 
 
-def chronological(graph: Graph, fix_keyframe: np.ndarray, constants=(LEVER, OFFSET, ODOM_ROT)) -> list[int]:
+def chronological(graph: Graph, fix_keyframe: np.ndarray, segment: np.ndarray) -> list[int]:
     """An elimination order for the flight graph: keyframe by keyframe (pose, velocity, bias, then
-    the receiver biases of its fixes), the constants last. It fills in no more than COLAMD's and
-    costs nothing to compute, where COLAMD's time grows faster than the flight when variables are
-    tied to every fix."""
+    the receiver biases of its fixes), each segment's copies of the constants after its last
+    keyframe, the odometer's rotation last. It fills in no more than COLAMD's and costs nothing
+    to compute, where COLAMD's time grows faster than the flight."""
     present = graph.values
     by_keyframe: dict[int, list[int]] = {}
     for j, k in enumerate(fix_keyframe):
         if present.exists(G(j)):
             by_keyframe.setdefault(int(k), []).append(G(j))
     order: list[int] = []
-    k = 0
-    while present.exists(X(k)):
+    for k in range(len(segment)):
         order += [X(k), V(k), B(k)] + by_keyframe.get(k, [])
-        k += 1
-    order += [c for c in constants if present.exists(c)]
+        if k + 1 == len(segment) or segment[k + 1] != segment[k]:
+            order += [c for c in (L(int(segment[k])), D(int(segment[k]))) if present.exists(c)]
+    order += [ODOM_ROT] if present.exists(ODOM_ROT) else []
     if len(order) != present.size():
         raise AssertionError("the chronological order misses variables of the flight graph")
     return order
+
+
+def _start(values: gtsam.Values | None, key: int, default: np.ndarray) -> np.ndarray:
+    return values.atVector(key) if values is not None and values.exists(key) else default
 
 
 def _robust(noise, kernel):
@@ -235,7 +281,7 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
     graph = builder.build(free)
     log.info("  graph: %d keyframes, %d factors (%s)", len(start.keyframes), graph.graph.size(),
              ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
-    order = chronological(graph, start.fix_keyframe)
+    order = chronological(graph, start.fix_keyframe, builder.segment)
     result = graph.solve(max_iterations=cfg.solver.max_iterations, relative_tolerance=cfg.solver.relative_tolerance,
                          label="flight graph", ordering=order)
     cov = Covariances(result, ordering=order)
@@ -263,7 +309,7 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
         free = Free(free.lever_arm and any(free.lever_axes), free.time_offset and "time_offset" not in held,
                     free.lever_axes)
         graph = builder.build(free, result.values)
-        order = chronological(graph, start.fix_keyframe)
+        order = chronological(graph, start.fix_keyframe, builder.segment)
         result = graph.solve(max_iterations=cfg.solver.max_iterations,
                              relative_tolerance=cfg.solver.relative_tolerance, label="flight graph, held", ordering=order)
         cov = Covariances(result, ordering=order)
