@@ -75,7 +75,12 @@ class FlightSolution:
 def preintegrate(data: FlightData, keyframes: np.ndarray, params: gtsam.PreintegrationParams,
                  bias: gtsam.imuBias.ConstantBias) -> list[gtsam.PreintegratedImuMeasurements]:
     """One preintegration per keyframe interval; segment boundaries are the IMU sample times and
-    the keyframe times, each segment integrates the readings interpolated at its midpoint."""
+    the keyframe times, each segment integrates the readings interpolated at its midpoint.
+
+    For readings that average the interval after their stamp, the midpoint value leads by half a
+    sample, and GTSAM's first-order step (the specific force rotated by the attitude at the
+    segment's start) lags by as much: on a noise-free simulated flight the GPS time offset comes
+    out within 0.4 ms of the truth, against 2.9 ms with each reading held over its own interval."""
     bounds = np.unique(np.r_[data.t[(data.t > keyframes[0]) & (data.t < keyframes[-1])], keyframes])
     mid = 0.5 * (bounds[1:] + bounds[:-1])
     acc, gyr = data.imu_at(mid)
