@@ -107,8 +107,9 @@ def _cmd_simulate(args) -> int:
         files = simulate_flight_from_config(args.config, args.out, args.overrides)
         for f in files:
             print(f)
-        log = next((f for f in files if f.name in ("session.tlog", "session.bag")), args.out / "session.tlog")
-        print(f"next: calibgraph run flight --input {log} --out {args.out}-out")
+        log = next((f for f in files if f.name in ("session.tlog", "session.bag", "session.bin")), None)
+        if log is not None:
+            print(f"next: calibgraph run flight --input {log} --out {args.out}-out")
         return 0
     if raw.get("simulate") == "magnetometer_session":
         from calibgraph.simulate_mag import simulate_from_config
