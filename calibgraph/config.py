@@ -183,7 +183,10 @@ def format_validation_error(exc: ValidationError, model: type[BaseModel], source
             lines.append(f"{origin}{key}: required key is missing")
         else:
             message = error["msg"].removeprefix("Value error, ")
-            lines.append(f"{origin}{key} = {error['input']!r}: {message}")
+            if isinstance(error["input"], dict):  # a whole section (a check across its keys): name it, not its dump
+                lines.append(f"{origin}{key}: {message}")
+            else:
+                lines.append(f"{origin}{key} = {error['input']!r}: {message}")
     return f"{source}: " + "; ".join(dict.fromkeys(lines))
 
 
