@@ -98,31 +98,41 @@ class FlightData:
     def imu_at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Accelerometer and gyroscope linearly interpolated at times ``t``."""
         t = np.atleast_1d(t)
-        a = np.column_stack([np.interp(t, self.t, self.accel[:, i]) for i in range(3)])
-        g = np.column_stack([np.interp(t, self.t, self.gyro[:, i]) for i in range(3)])
-        return a, g
+        return interp_rows(t, self.t, self.accel), interp_rows(t, self.t, self.gyro)
 
 
-def _pick(dataset: Dataset, sensor: str) -> Stream | None:
-    """The stream of ``sensor`` to use: the highest-rate one (readers name the selection rules)."""
+def interp_rows(t: np.ndarray, tp: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Each column of ``x`` (sampled at ``tp``) linearly interpolated at times ``t``."""
+    return np.column_stack([np.interp(t, tp, x[:, i]) for i in range(x.shape[1])])
+
+
+def interval_mean(t: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The mean over each ``[lo, hi]`` of the signal ``x`` sampled at ``t``, each sample held until
+    the next one (by cumulative sums: one pass however many windows)."""
+    dt = np.diff(t, append=t[-1])
+    cum = np.vstack([np.zeros(x.shape[1]), np.cumsum(x * dt[:, None], axis=0)])
+    tc = np.r_[t, t[-1] + 1e-9]
+    span = np.maximum(np.asarray(hi) - np.asarray(lo), 1e-9)[:, None]
+    return (interp_rows(hi, tc, cum) - interp_rows(lo, tc, cum)) / span
+
+
+def _pick(dataset: Dataset, sensor: str, notes: list[str]) -> Stream | None:
+    """The stream of ``sensor`` to use (``Dataset.best``: the highest rate), its choice noted
+    where the log has several."""
     found = [s for s in dataset.streams if s.sensor == sensor and s.count]
     if not found:
         return None
-    best = getattr(dataset, "best", None)
-    if callable(best):
-        picked = best(sensor)
-        return picked[0] if isinstance(picked, tuple) else picked
-    return max(found, key=lambda s: (s.count / max(s.t[-1] - s.t[0], 1e-9), -s.instance))
+    stream, why = dataset.best(sensor)
+    if len(found) > 1:
+        notes.append(why)
+    return stream
 
 
 def _body_frame(dataset: Dataset, setting: str) -> str:
+    """The logged IMU's axes: the config's, else what the reader says (ROS bags: FLU), else FRD."""
     if setting != "auto":
         return setting
-    frame = dataset.metadata.get("body_frame")
-    if frame:
-        return str(frame).upper()
-    fmt = str(dataset.metadata.get("format", ""))
-    return "FLU" if fmt == "rosbag" or any(f.format == "rosbag" for f in dataset.inputs) else "FRD"
+    return str(dataset.metadata.get("body_frame") or "FRD").upper()
 
 
 def _finite_rows(t: np.ndarray, values: np.ndarray, cols: int | None = None) -> np.ndarray:
@@ -135,7 +145,8 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
             use_velocity: bool | str, min_fixes: int) -> FlightData:
     """Select, convert and clean the streams the flight graph uses."""
     files = ", ".join(str(f.path) for f in dataset.inputs) or "the input"
-    accel, gyro = _pick(dataset, "accel"), _pick(dataset, "gyro")
+    notes: list[str] = []
+    accel, gyro = _pick(dataset, "accel", notes), _pick(dataset, "gyro", notes)
     if accel is None or gyro is None:
         raise InputError(files, "no IMU: the flight graph needs accelerometer and gyroscope streams "
                          f"(found: {', '.join(dataset.sensors()) or 'nothing'})",
@@ -144,12 +155,11 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
         if s.units == "counts" and calibration.source.startswith("identity"):
             raise InputError(s.path, f"{s.sensor} is in raw counts, not {unit}",
                              hint="pass the bench calibration with --prior imu=DIR/calibration.yaml")
-    gps = _pick(dataset, "gps")
+    gps = _pick(dataset, "gps", notes)
     if gps is None:
         raise InputError(files, "no GPS fixes: the flight graph needs an absolute sensor "
                          f"(found: {', '.join(dataset.sensors()) or 'nothing'})",
                          hint="a log with GPS (vehicle_gps_position, GPS_RAW_INT, NavSatFix, GPS)")
-    notes: list[str] = []
     dropped: dict[str, int] = {}
 
     # IMU: the gyroscope's clock, the accelerometer interpolated onto it (same clock, one log).
@@ -163,7 +173,7 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
     t, w = t[inside], w[inside]
     if len(t) < 10:
         raise InputError(gyro.path, "fewer than 10 IMU samples where accelerometer and gyroscope overlap")
-    a = np.column_stack([np.interp(t, ta, a[:, i]) for i in range(3)])
+    a = interp_rows(t, ta, a)
     frame = _body_frame(dataset, body_frame)
     if frame == "FLU":
         a, w = a @ FLU_TO_FRD, w @ FLU_TO_FRD
@@ -228,7 +238,7 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
                     "gyro": f"{gyro.sensor}[{gyro.instance}] {gyro.source}",
                     "gps": f"{gps.sensor}[{gps.instance}] {gps.source}"}
 
-    vel = _pick(dataset, "gps_vel")
+    vel = _pick(dataset, "gps_vel", notes)
     if vel is not None and use_velocity is not False:
         ok = _finite_rows(vel.t, vel.values, 2) & (vel.t >= t[0]) & (vel.t <= t[-1])
         v = vel.values[ok, :3].copy()
@@ -239,12 +249,12 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
     elif use_velocity is True:
         raise InputError(files, "gps.velocity is true but the log has no GPS velocity stream",
                          hint="set gps.velocity: auto")
-    odom = _pick(dataset, "odometry")
+    odom = _pick(dataset, "odometry", notes)
     if odom is not None:
         ok = _finite_rows(odom.t, odom.values, 3) & (odom.t >= t[0]) & (odom.t <= t[-1])
         data.odom_t, data.odom_vel = odom.t[ok], odom.values[ok, :3]
         data.streams["odometry"] = f"{odom.sensor}[{odom.instance}] {odom.source}"
-    data.reference = _pick(dataset, "reference")
+    data.reference = _pick(dataset, "reference", notes)
     for what, n in dropped.items():
         if n:
             log.info("flight data: dropped %d (%s)", n, what.replace("_", " "))

@@ -33,7 +33,7 @@ from calibgraph.factors.body_velocity import BodyVelocityFactor
 from calibgraph.factors.gps_position import GpsPositionFactor, Slot, measurement_data
 from calibgraph.factors.gps_velocity import GpsVelocityFactor
 from calibgraph.graph import Covariances, Graph
-from calibgraph.pipelines.stages.flight_data import FlightData
+from calibgraph.pipelines.stages.flight_data import FlightData, interval_mean
 from calibgraph.pipelines.stages.flight_init import Start
 from calibgraph.solver import SolveResult
 
@@ -69,7 +69,7 @@ class FlightSolution:
     keyframes: np.ndarray
     fix_keyframe: np.ndarray
     held: dict[str, str] = field(default_factory=dict)  # parameter -> why it was held at its prior
-    first_sigma: dict[str, np.ndarray] = field(default_factory=dict)  # sigmas before a hold
+    residuals: dict[str, dict] = field(default_factory=dict)  # group -> flight_results.residuals()
 
 
 def preintegrate(data: FlightData, keyframes: np.ndarray, params: gtsam.PreintegrationParams,
@@ -98,16 +98,8 @@ def preintegrate(data: FlightData, keyframes: np.ndarray, params: gtsam.Preinteg
 def force_rate(data: FlightData, t: np.ndarray, half: float = 0.1) -> np.ndarray:
     """The specific force's rate of change in the body at times ``t``: the difference of its means
     over the ``half`` seconds after and before, divided by ``half`` (smooths noise and vibration)."""
-    dt = np.diff(data.t, append=data.t[-1])
-    cum = np.vstack([np.zeros(3), np.cumsum(data.accel * dt[:, None], axis=0)])
-    tc = np.r_[data.t, data.t[-1] + 1e-9]
-
-    def mean(lo, hi):
-        span = np.maximum(hi - lo, 1e-9)[:, None]
-        return np.column_stack([np.interp(hi, tc, cum[:, i]) - np.interp(lo, tc, cum[:, i]) for i in range(3)]) / span
-
     lo, hi = np.maximum(t - half, data.t[0]), np.minimum(t + half, data.t[-1])
-    after, before = mean(t, hi), mean(lo, t)
+    after, before = interval_mean(data.t, data.accel, t, hi), interval_mean(data.t, data.accel, lo, t)
     width = 0.5 * ((hi - t) + (t - lo))
     rate = (after - before) / np.maximum(width, 1e-3)[:, None]
     rate[(hi - t < 1e-6) | (t - lo < 1e-6)] = 0.0
@@ -283,18 +275,21 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
     builder = FlightGraphBuilder(data, start, cfg)
     gcfg = cfg.gps
     free = Free(_wanted(gcfg.lever_arm.estimate), _wanted(gcfg.time_offset.estimate))
-    graph = builder.build(free)
-    log.info("  graph: %d keyframes, %d factors (%s)", len(start.keyframes), graph.graph.size(),
-             ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
-    order = chronological(graph, start.fix_keyframe, builder.segment)
-    result = graph.solve(max_iterations=cfg.solver.max_iterations, relative_tolerance=cfg.solver.relative_tolerance,
-                         label="flight graph", ordering=order)
-    cov = Covariances(result, ordering=order)
+
+    def solve_once(free: Free, values: gtsam.Values | None, label: str):
+        graph = builder.build(free, values)
+        if values is None:
+            log.info("  graph: %d keyframes, %d factors (%s)", len(start.keyframes), graph.graph.size(),
+                     ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
+        order = chronological(graph, start.fix_keyframe, builder.segment)
+        result = graph.solve(max_iterations=cfg.solver.max_iterations,
+                             relative_tolerance=cfg.solver.relative_tolerance, label=label, ordering=order)
+        return graph, result, Covariances(result, ordering=order)
+
+    graph, result, cov = solve_once(free, None, "flight graph")
     held: dict[str, str] = {}
-    first: dict[str, np.ndarray] = {}
     if free.lever_arm:
         s = cov.sigma(LEVER)
-        first["lever_arm"] = s
         weak = s > gcfg.lever_arm.max_sigma_m
         if gcfg.lever_arm.estimate == "auto" and weak.any():
             axes = ", ".join("xyz"[i] for i in np.flatnonzero(weak))
@@ -303,7 +298,6 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
             free.lever_axes = tuple(bool(x) for x in ~weak)
     if free.time_offset:
         s = cov.sigma(OFFSET)
-        first["time_offset"] = s
         if gcfg.time_offset.estimate == "auto" and s.max() > gcfg.time_offset.max_sigma_s:
             held["time_offset"] = (f"not observable in this flight (sigma {s[0]:.3g} s above "
                                    f"{gcfg.time_offset.max_sigma_s:g} s: too little speed and acceleration); held at "
@@ -313,9 +307,5 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
             log.warning("calibgraph: warning: gps.%s %s", name, why)
         free = Free(free.lever_arm and any(free.lever_axes), free.time_offset and "time_offset" not in held,
                     free.lever_axes)
-        graph = builder.build(free, result.values)
-        order = chronological(graph, start.fix_keyframe, builder.segment)
-        result = graph.solve(max_iterations=cfg.solver.max_iterations,
-                             relative_tolerance=cfg.solver.relative_tolerance, label="flight graph, held", ordering=order)
-        cov = Covariances(result, ordering=order)
-    return FlightSolution(graph, result, cov, free, start.keyframes, start.fix_keyframe, held, first)
+        graph, result, cov = solve_once(free, result.values, "flight graph, held")
+    return FlightSolution(graph, result, cov, free, start.keyframes, start.fix_keyframe, held)

@@ -21,7 +21,7 @@ from calibgraph import _core
 from calibgraph.errors import ObservabilityError
 from calibgraph.rotation import exp_so3, log_so3, quat_to_matrix
 from calibgraph.triad import TriadModel
-from calibgraph.pipelines.stages.flight_data import FlightData
+from calibgraph.pipelines.stages.flight_data import FlightData, interp_rows, interval_mean
 
 _GENERAL = TriadModel("general")
 MIN_HORIZONTAL_ACCEL = 0.15  # m/s^2 RMS over a window: enough to align the yaw to a few degrees
@@ -105,13 +105,13 @@ def integrate_gyro(data: FlightData, bias: np.ndarray) -> np.ndarray:
 def gps_velocity_at(data: FlightData, t: np.ndarray) -> np.ndarray:
     """NED velocity at times ``t``: the receiver's where it gives it, else differences of the fixes."""
     if data.gps_vel is not None and len(data.gps_vel_t) >= 2 and np.isfinite(data.gps_vel[:, 2]).all():
-        return np.column_stack([np.interp(t, data.gps_vel_t, data.gps_vel[:, i]) for i in range(3)])
+        return interp_rows(t, data.gps_vel_t, data.gps_vel)
     gt, p = data.gps_t, data.gps_ned
     v = np.gradient(p, gt, axis=0) if len(gt) > 2 else np.zeros_like(p)
     if data.gps_vel is not None and len(data.gps_vel_t) >= 2:  # horizontal from the receiver, vertical here
         for i in range(2):
             v[:, i] = np.interp(gt, data.gps_vel_t, data.gps_vel[:, i])
-    return np.column_stack([np.interp(t, gt, v[:, i]) for i in range(3)])
+    return interp_rows(t, gt, v)
 
 
 def _wahba(a: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -186,22 +186,14 @@ def odometer_rotation(data: FlightData, start: "Start") -> np.ndarray:
     v = np.interp(grid, t, vx)
     dv = (np.interp(grid + 0.5, t, vx) - np.interp(grid - 0.5, t, vx))
     # body-frame mean acceleration over each second, and the yaw rate about gravity
-    dt = np.diff(data.t, append=data.t[-1])
-    cum_f = np.vstack([np.zeros(3), np.cumsum(data.accel * dt[:, None], axis=0)])
-    cum_w = np.vstack([np.zeros(3), np.cumsum(data.gyro * dt[:, None], axis=0)])
-    tc = np.r_[data.t, data.t[-1] + 1e-9]
-
-    def mean(cum, lo, hi):
-        return np.column_stack([np.interp(hi, tc, cum[:, i]) - np.interp(lo, tc, cum[:, i]) for i in range(3)])
-
-    f = mean(cum_f, grid - 0.5, grid + 0.5)
-    yaw_rate = mean(cum_w, grid - 0.5, grid + 0.5) @ down  # about down: positive turns right (FRD)
+    f = interval_mean(data.t, data.accel, grid - 0.5, grid + 0.5)
+    yaw_rate = interval_mean(data.t, data.gyro, grid - 0.5, grid + 0.5) @ down  # about down: + turns right
     a_b = f + data.gravity * down
     a_o = np.column_stack([dv, v * yaw_rate, np.zeros_like(v)])
     strong = np.linalg.norm(a_o, axis=1) > 0.05
     if strong.sum() < 10:  # no accelerations: forward along the body velocities of the start values
         kt = start.keyframes
-        z = np.column_stack([np.interp(kt, t, data.odom_vel[:, i]) for i in range(3)])
+        z = interp_rows(kt, t, data.odom_vel)
         u = np.einsum("nji,nj->ni", start.R, start.v)
         strong = (np.linalg.norm(z, axis=1) > 0.2) & (np.linalg.norm(u, axis=1) > 0.2)
         a_b, a_o = u, z
@@ -233,17 +225,12 @@ def _initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=
 
     # mean(R f) over one-second windows against the GPS's change of velocity minus gravity
     t = data.t
-    dt = np.diff(t, append=t[-1])
     fw = np.einsum("nij,nj->ni", R_gyro, data.accel)
-    cum = np.vstack([np.zeros(3), np.cumsum(fw * dt[:, None], axis=0)])
-    tc = np.r_[t, t[-1] + 1e-9]
     half = 0.5
     centres = np.arange(data.gps_t[0] + half, data.gps_t[-1] - half, 0.5)
     g = np.array([0.0, 0.0, data.gravity])
     if len(centres) >= 4:
-        lo = np.column_stack([np.interp(centres - half, tc, cum[:, i]) for i in range(3)])
-        hi = np.column_stack([np.interp(centres + half, tc, cum[:, i]) for i in range(3)])
-        u = (hi - lo) / (2 * half)
+        u = interval_mean(t, fw, centres - half, centres + half)
         dv = (gps_velocity_at(data, centres + half) - gps_velocity_at(data, centres - half)) / (2 * half)
         a = dv - g
         horizontal = np.linalg.norm(dv[:, :2] - dv[:, :2].mean(axis=0), axis=1)
@@ -292,7 +279,7 @@ def _initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=
         Rk = log_attitude_at(attitude_stream, kt, frame)
         yaw_source = f"the log's own attitude estimate ({attitude_stream.source}), the IMU being logged at " \
                      f"{data.imu_rate_hz:.0f} Hz"
-        p = np.column_stack([np.interp(kt, data.gps_t, data.gps_ned[:, i]) for i in range(3)])
+        p = interp_rows(kt, data.gps_t, data.gps_ned)
         return Start(kt, Rk, p, gps_velocity_at(data, kt), gyro_bias, np.zeros(3), still, yaw_source, fix_k, notes)
     Rk_gyro = np.empty((len(kt), 3, 3))
     idx = np.clip(np.searchsorted(t, kt), 1, len(t) - 1)
@@ -302,6 +289,6 @@ def _initialise(data: FlightData, *, rate_hz: float, still_cfg, attitude_stream=
     # re-orthonormalise
     U, _, Vt = np.linalg.svd(Rk_gyro)
     Rk = U @ Vt
-    p = np.column_stack([np.interp(kt, data.gps_t, data.gps_ned[:, i]) for i in range(3)])
+    p = interp_rows(kt, data.gps_t, data.gps_ned)
     v = gps_velocity_at(data, kt)
     return Start(kt, Rk, p, v, gyro_bias, np.zeros(3), still, yaw_source, fix_k, notes)

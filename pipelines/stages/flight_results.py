@@ -9,7 +9,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, G, V, X
 
-from calibgraph.pipelines.stages.flight_data import FlightData
+from calibgraph.pipelines.stages.flight_data import FlightData, interp_rows
 from calibgraph.pipelines.stages.flight_graph import LEVER, ODOM_ROT, OFFSET, FlightSolution
 
 STATE_COLUMNS = ("t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,bax,bay,baz,bgx,bgy,bgz,gps_bn,gps_be,gps_bd").split(",")
@@ -59,18 +59,17 @@ def states(sol: FlightSolution, data: FlightData, *, with_sigma: bool = True) ->
         if with_sigma:
             cx = cov.of(X(k))
             sigma[k, 0:3] = np.sqrt(np.clip(np.diag(R @ cx[3:, 3:] @ R.T), 0, None))
-            sigma[k, 3:6] = np.sqrt(np.clip(np.diag(cov.of(V(k))), 0, None))
+            sigma[k, 3:6] = cov.sigma(V(k))
             sigma[k, 6:10] = _quat_sigma(q[k], cx[:3, :3])
-            sigma[k, 10:16] = np.sqrt(np.clip(np.diag(cov.of(B(k))), 0, None))
+            sigma[k, 10:16] = cov.sigma(B(k))
     gb = np.zeros((n, 3))
     if values.exists(G(1)):
         m = len(data.gps_t)
         fix_bias = np.array([np.zeros(3)] + [values.atVector(G(j)) for j in range(1, m)])
         fix_sigma = np.array([np.zeros(3)] + [cov.sigma(G(j)) for j in range(1, m)]) if with_sigma else None
-        for i in range(3):
-            gb[:, i] = np.interp(kt, data.gps_t, fix_bias[:, i])
-            if with_sigma:
-                sigma[:, 16 + i] = np.interp(kt, data.gps_t, fix_sigma[:, i])
+        gb = interp_rows(kt, data.gps_t, fix_bias)
+        if with_sigma:
+            sigma[:, 16:] = interp_rows(kt, data.gps_t, fix_sigma)
     else:
         sigma[:, 16:] = 0.0
     return States(kt, p, v, q, ba, bg, gb, sigma)
@@ -88,24 +87,18 @@ def write_states(out, st: States) -> None:
 
 
 def residuals(sol: FlightSolution, group: str) -> dict:
-    """Unwhitened residuals (m or m/s, NED) and whitened squared norms of a factor group."""
-    values = sol.result.values
-    raw = sol.graph.unwhitened(group, values)
-    white = sol.graph.whitened(group, values)
-    if raw.size == 0:
-        return {}
-    given = np.array([_sigmas(sol.graph.graph.at(i)) < 1e3 for i in sol.graph.groups[group]])
-    return {"raw": raw, "chi2": np.where(given, white ** 2, 0.0).sum(axis=1), "dof": given.sum(axis=1),
-            "given": given}
-
-
-def _sigmas(factor) -> np.ndarray:
-    """The sigmas of a factor's noise model (inside a robust kernel if any); components a
-    receiver did not give carry a huge sigma."""
-    noise = factor.noiseModel()
-    if isinstance(noise, gtsam.noiseModel.Robust):
-        noise = noise.noise()
-    return np.asarray(noise.sigmas())
+    """Unwhitened residuals (m or m/s, NED) and whitened squared norms of a factor group at the
+    solution, computed once per group (the results and the report both read them). Components a
+    receiver did not give carry a huge sigma and count neither in ``chi2`` nor in ``dof``."""
+    if group not in sol.residuals:
+        raw, sigmas = sol.graph.residuals(group, sol.result.values)
+        if raw.size == 0:
+            sol.residuals[group] = {}
+        else:
+            given = sigmas < 1e3
+            chi2 = np.where(given, (raw / sigmas) ** 2, 0.0).sum(axis=1)
+            sol.residuals[group] = {"raw": raw, "chi2": chi2, "dof": given.sum(axis=1), "given": given}
+    return sol.residuals[group]
 
 
 def reference_overlap(st: States, data: FlightData):
@@ -122,7 +115,7 @@ def reference_overlap(st: States, data: FlightData):
     inside = (st.t >= rt[0]) & (st.t <= rt[-1])
     if inside.sum() < 5:
         return None
-    return rt, rp, inside, np.column_stack([np.interp(st.t[inside], rt, rp[:, i]) for i in range(3)])
+    return rt, rp, inside, interp_rows(st.t[inside], rt, rp)
 
 
 def reference_comparison(st: States, data: FlightData) -> dict | None:
