@@ -56,22 +56,16 @@ def levenberg_marquardt(
     error = graph.error(values)
     initial_error = error
     lam = lambda_initial
-    cache: dict[float, gtsam.GaussianFactorGraph] = {}
+    units = {dim: gtsam.noiseModel.Unit.Create(dim) for dim in set(dims.values())}
 
     def damping(lam: float) -> gtsam.GaussianFactorGraph:
-        """sqrt(lambda) I on every variable, built once per value of lambda (a loop over the keys
-        in Python is the slow part of a step on graphs of many thousands of variables)."""
-        if lam not in cache:
-            if len(cache) > 8:
-                cache.clear()
-            prior = gtsam.GaussianFactorGraph()
-            root = np.sqrt(lam)
-            for key, dim in dims.items():
-                prior.add(key, root * np.eye(dim), np.zeros(dim), units[dim])
-            cache[lam] = prior
-        return cache[lam]
+        """sqrt(lambda) I on every variable."""
+        prior = gtsam.GaussianFactorGraph()
+        root = np.sqrt(lam)
+        for key, dim in dims.items():
+            prior.add(key, root * np.eye(dim), np.zeros(dim), units[dim])
+        return prior
 
-    units = {dim: gtsam.noiseModel.Unit.Create(dim) for dim in set(dims.values())}
     converged = False
     iteration = 0
     for iteration in range(1, max_iterations + 1):
@@ -88,7 +82,7 @@ def levenberg_marquardt(
             try:
                 delta = system.optimize(ordering)
             except RuntimeError:  # indeterminant even with this damping: damp more
-                lam = max(lam * 10.0, gauss_newton_below)
+                lam = max(lam * 10.0, gauss_newton_below)  # from a Gauss-Newton step: damp at once
                 continue
             candidate = values.retract(delta)
             new_error = graph.error(candidate)
@@ -98,7 +92,7 @@ def levenberg_marquardt(
                 values, error = candidate, new_error
                 lam = max(lam / 10.0, 1e-12)
                 break
-            lam = max(lam * 10.0, gauss_newton_below) if lam < gauss_newton_below else lam * 10.0
+            lam = max(lam * 10.0, gauss_newton_below)
         if progress is not None:
             progress(iteration, error, lam)
         if not improved:

@@ -18,7 +18,9 @@ from typing import Literal, Union
 import numpy as np
 from pydantic import Field, field_validator
 
-from calibgraph.config import GravityLocation, RobustConfig, SolverConfig, Strict, check_gravity, gravity_value
+from calibgraph.config import (
+    GravityLocation, RobustConfig, SolverConfig, Strict, auto_or_positive, check_gravity, gravity_value,
+)
 from calibgraph.pipelines.base import Context, Pipeline
 from calibgraph.pipelines.imu_intrinsics import InputConfig, ReportConfig
 from calibgraph.pipelines.stages import flight_data, flight_graph, flight_init, flight_results
@@ -51,13 +53,6 @@ class StillConfig(Strict):
     min_duration_s: float = Field(1.0, gt=0)
 
 
-def _density(value):
-    if value != "auto" and not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
-        raise ValueError("must be 'auto' (from the readings' sample-to-sample scatter) or a number > 0 "
-                         "(m/s^2/sqrt(Hz) for the accelerometer, rad/s/sqrt(Hz) for the gyroscope)")
-    return value
-
-
 class ImuConfig(Strict):
     accel_noise_density: Union[Literal["auto"], float] = "auto"
     gyro_noise_density: Union[Literal["auto"], float] = "auto"
@@ -68,7 +63,8 @@ class ImuConfig(Strict):
     body_frame: Literal["auto", "FRD", "FLU"] = "auto"
     still: StillConfig = Field(default_factory=StillConfig)
 
-    _d = field_validator("accel_noise_density", "gyro_noise_density")(classmethod(lambda cls, v: _density(v)))
+    _d = field_validator("accel_noise_density", "gyro_noise_density")(classmethod(lambda cls, v: auto_or_positive(
+        v, "m/s^2/sqrt(Hz) for the accelerometer, rad/s/sqrt(Hz) for the gyroscope; auto: from the readings' scatter")))
 
 
 class LeverArmConfig(Strict):
@@ -90,12 +86,6 @@ class GpsBiasConfig(Strict):
     random_walk: float = Field(0.02, gt=0)
 
 
-def _sigma(value):
-    if value != "auto" and not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
-        raise ValueError("must be 'auto' (the receiver's own accuracy where the log has it) or a number > 0 (m)")
-    return value
-
-
 class GpsConfig(Strict):
     sigma_h_m: Union[Literal["auto"], float] = "auto"
     sigma_v_m: Union[Literal["auto"], float] = "auto"
@@ -109,7 +99,8 @@ class GpsConfig(Strict):
     time_offset: TimeOffsetConfig = Field(default_factory=TimeOffsetConfig)
     bias: GpsBiasConfig = Field(default_factory=GpsBiasConfig)
 
-    _s = field_validator("sigma_h_m", "sigma_v_m")(classmethod(lambda cls, v: _sigma(v)))
+    _s = field_validator("sigma_h_m", "sigma_v_m")(classmethod(lambda cls, v: auto_or_positive(
+        v, "m; auto: the receiver's own accuracy where the log has it")))
 
 
 class OdometryRotationConfig(Strict):
