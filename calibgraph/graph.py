@@ -68,19 +68,18 @@ class Graph:
                      result.final_error, time.perf_counter() - start)
         return result
 
-    def whitened(self, group: str, values: gtsam.Values) -> np.ndarray:
-        """Whitened errors of a group's factors, one row per factor (before any robust weight)."""
-        rows = []
+    def residuals(self, group: str, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
+        """A group's unwhitened errors, one row per factor, and the sigmas of each factor's noise
+        model (inside its robust kernel, if any): ``raw / sigmas`` are the whitened errors before
+        any robust weight."""
+        raw, sigmas = [], []
         for i in self.groups.get(group, ()):
             factor = self.graph.at(i)
             noise = factor.noiseModel()
             base = noise.noise() if isinstance(noise, gtsam.noiseModel.Robust) else noise
-            rows.append(base.whiten(factor.unwhitenedError(values)))
-        return np.array(rows) if rows else np.zeros((0, 0))
-
-    def unwhitened(self, group: str, values: gtsam.Values) -> np.ndarray:
-        rows = [self.graph.at(i).unwhitenedError(values) for i in self.groups.get(group, ())]
-        return np.array(rows) if rows else np.zeros((0, 0))
+            raw.append(factor.unwhitenedError(values))
+            sigmas.append(base.sigmas())
+        return (np.array(raw), np.array(sigmas)) if raw else (np.zeros((0, 0)), np.zeros((0, 0)))
 
 
 def extra_factors(entries, bindings: dict, section: str) -> list[gtsam.NonlinearFactor]:
@@ -126,8 +125,8 @@ class Covariances:
         with ``last`` constrained to the end."""
         linear, values = result.linearized, result.values
         tangent = values.localCoordinates(values)
-        self._dims = {key: tangent.at(key).size for key in values.keys()}
-        last = [k for k in last if k in self._dims]
+        size = {key: tangent.at(key).size for key in values.keys()}
+        last = [k for k in last if k in size]
         try:
             if ordering is not None:
                 ordering = _ordering(ordering)
@@ -140,12 +139,11 @@ class Covariances:
             raise ObservabilityError(f"the graph is not determined by the data ({_short(exc)}); the log lacks "
                                      "motion or absolute measurements for some state") from None
         self._marginal: dict[int, np.ndarray] = {}
-        self._joint: list[tuple[dict[int, np.ndarray], np.ndarray]] = []  # the constants' joints
         n = net.size()
         conditionals = [net.at(i) for i in range(n)]
         keys = [list(c.keys()) for c in conditionals]
         position = {k[0]: i for i, k in enumerate(keys)}
-        dims = np.array([self._dims[k[0]] for k in keys], dtype=np.int64)
+        dims = np.array([size[k[0]] for k in keys], dtype=np.int64)
         parents = np.array([position[p] for k in keys for p in k[1:]], dtype=np.int64)
         parent_offsets = np.r_[0, np.cumsum([len(k) - 1 for k in keys])].astype(np.int64)
         Rs, Ss = [], []
@@ -160,21 +158,14 @@ class Covariances:
             Ss.append(S.ravel())
         R_offsets = np.r_[0, np.cumsum([len(r) for r in Rs])].astype(np.int64)
         S_offsets = np.r_[0, np.cumsum([len(x) for x in Ss])].astype(np.int64)
-        keep = np.array([position[c] for c in last], dtype=np.int64)
         try:
-            flat, joints = _core.recover_covariances(dims, parents, parent_offsets, np.concatenate(Rs), R_offsets,
-                                                     np.concatenate(Ss), S_offsets, keep)
+            flat = _core.recover_covariances(dims, parents, parent_offsets, np.concatenate(Rs), R_offsets,
+                                             np.concatenate(Ss), S_offsets)
         except ValueError as exc:
             raise ObservabilityError(f"the graph is not determined by the data ({exc})") from None
         for i, k in enumerate(keys):
             d = dims[i]
             self._marginal[k[0]] = flat[R_offsets[i]:R_offsets[i + 1]].reshape(d, d)
-        for _, members, matrix in joints:
-            slots, offset = {}, 0
-            for m in members:
-                slots[keys[m][0]] = np.arange(offset, offset + dims[m])
-                offset += dims[m]
-            self._joint.append((slots, np.asarray(matrix).reshape(offset, offset)))
 
     def of(self, key: int) -> np.ndarray:
         cov = self._marginal.get(key)
@@ -186,16 +177,6 @@ class Covariances:
 
     def sigma(self, key: int) -> np.ndarray:
         return np.sqrt(np.clip(np.diag(self.of(key)), 0.0, None))
-
-    def joint(self, keys: list[int]) -> np.ndarray:
-        """The joint covariance of variables that share a conditional (the constants, eliminated
-        last, always do)."""
-        for slots, full in self._joint:
-            if all(k in slots for k in keys):
-                idx = np.concatenate([slots[k] for k in keys])
-                return full[np.ix_(idx, idx)]
-        raise KeyError(f"no recovered block holds all of {[gtsam.DefaultKeyFormatter(k) for k in keys]}")
-
 
 def _ordering(keys: list[int]) -> gtsam.Ordering:
     order = gtsam.Ordering()

@@ -5,8 +5,7 @@
 #include <algorithm>
 #include <memory>
 #include <stdexcept>
-#include <unordered_map>
-#include <unordered_set>
+#include <vector>
 
 namespace calibgraph {
 namespace {
@@ -28,19 +27,15 @@ struct Joint {
 
 }  // namespace
 
-std::vector<KeptJoint> recover_covariances(std::size_t n, const std::int64_t* dims, const std::int64_t* parents,
-                                           const std::int64_t* parent_offsets, const double* R,
-                                           const std::int64_t* R_offsets, const double* S,
-                                           const std::int64_t* S_offsets, const std::int64_t* keep,
-                                           std::size_t n_keep, double* marginals) {
+void recover_covariances(std::size_t n, const std::int64_t* dims, const std::int64_t* parents,
+                         const std::int64_t* parent_offsets, const double* R, const std::int64_t* R_offsets,
+                         const double* S, const std::int64_t* S_offsets, double* marginals) {
   std::vector<int> waiting(n, 0);
   for (std::size_t i = 0; i < n; ++i) {
     const std::int64_t b = parent_offsets[i], e = parent_offsets[i + 1];
     if (e > b) waiting[*std::min_element(parents + b, parents + e)] += 1;
   }
-  std::unordered_set<std::int64_t> kept(keep, keep + n_keep);
   std::vector<std::unique_ptr<Joint>> joints(n);
-  std::vector<KeptJoint> out;
   for (std::size_t step = n; step-- > 0;) {
     const std::int64_t d = dims[step];
     const RowMap Ri(R + R_offsets[step], d, d);
@@ -74,12 +69,11 @@ std::vector<KeptJoint> recover_covariances(std::size_t n, const std::int64_t* di
       sigma_fs = -Rinv * (Si * sigma_ss);
       sigma_ff = Rinv * (Rinv.transpose() - Si * sigma_fs.transpose());
       sigma_ff = 0.5 * (sigma_ff + sigma_ff.transpose()).eval();
-      if (--waiting[p] == 0 && !kept.count(p)) joints[p].reset();
+      if (--waiting[p] == 0) joints[p].reset();  // every child has read it
     }
     Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
         marginals + R_offsets[step], d, d) = sigma_ff;
-    const bool keep_this = kept.count(static_cast<std::int64_t>(step)) > 0;
-    if (waiting[step] > 0 || keep_this) {
+    if (waiting[step] > 0) {  // a later conditional reads this joint block
       const std::int64_t total = d + sigma_ss.rows();
       joint->matrix.resize(total, total);
       joint->matrix.topLeftCorner(d, d) = sigma_ff;
@@ -88,16 +82,9 @@ std::vector<KeptJoint> recover_covariances(std::size_t n, const std::int64_t* di
         joint->matrix.bottomLeftCorner(total - d, d) = sigma_fs.transpose();
         joint->matrix.bottomRightCorner(total - d, total - d) = sigma_ss;
       }
-      if (keep_this) {
-        KeptJoint kj{static_cast<std::int64_t>(step), joint->members, {}};
-        Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rm = joint->matrix;
-        kj.matrix.assign(rm.data(), rm.data() + rm.size());
-        out.push_back(std::move(kj));
-      }
       joints[step] = std::move(joint);
     }
   }
-  return out;
 }
 
 }  // namespace calibgraph

@@ -13,24 +13,14 @@
 
 #include <cstddef>
 #include <cstdint>
-#include <vector>
 
 namespace calibgraph {
 
-struct KeptJoint {
-  std::int64_t conditional;
-  std::vector<std::int64_t> members;  // conditional indices: the frontal, then its parents
-  std::vector<double> matrix;         // row-major, over the members' dims in that order
-};
-
 // dims[n]; parents: the parent conditional indices of each conditional, flattened, with
-// parent_offsets[n + 1]; R and S row-major flattened with offsets[n + 1]; keep: conditional
-// indices whose joint (with their parents) is returned. marginals: flattened d_i x d_i blocks
-// at offsets R_offsets. Throws std::runtime_error on a zero pivot.
-std::vector<KeptJoint> recover_covariances(std::size_t n, const std::int64_t* dims, const std::int64_t* parents,
-                                           const std::int64_t* parent_offsets, const double* R,
-                                           const std::int64_t* R_offsets, const double* S,
-                                           const std::int64_t* S_offsets, const std::int64_t* keep,
-                                           std::size_t n_keep, double* marginals);
+// parent_offsets[n + 1]; R and S row-major flattened with offsets[n + 1]. marginals: flattened
+// d_i x d_i blocks at offsets R_offsets. Throws std::runtime_error on a zero pivot.
+void recover_covariances(std::size_t n, const std::int64_t* dims, const std::int64_t* parents,
+                         const std::int64_t* parent_offsets, const double* R, const std::int64_t* R_offsets,
+                         const double* S, const std::int64_t* S_offsets, double* marginals);
 
 }  // namespace calibgraph

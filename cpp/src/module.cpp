@@ -2,7 +2,6 @@
 // checks their shapes, so a wrong call raises ValueError instead of reading out of bounds.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
-#include <nanobind/stl/vector.h>
 
 #include <stdexcept>
 #include <string>
@@ -173,8 +172,7 @@ NB_MODULE(_core, mod) {
 
   mod.def(
       "recover_covariances",
-      [](Index1 dims, Index1 parents, Index1 parent_offsets, Array1 R, Index1 R_offsets, Array1 S, Index1 S_offsets,
-         Index1 keep) {
+      [](Index1 dims, Index1 parents, Index1 parent_offsets, Array1 R, Index1 R_offsets, Array1 S, Index1 S_offsets) {
         const std::size_t n = dims.shape(0);
         require(parent_offsets.shape(0) == n + 1 && R_offsets.shape(0) == n + 1 && S_offsets.shape(0) == n + 1,
                 "offsets must have n + 1 entries");
@@ -185,19 +183,15 @@ NB_MODULE(_core, mod) {
         for (std::size_t i = 0; i < parents.shape(0); ++i)
           require(parents.data()[i] >= 0 && static_cast<std::size_t>(parents.data()[i]) < n, "parent out of range");
         Out1 marginals = new_out1(R.shape(0));
-        std::vector<calibgraph::KeptJoint> kept;
         try {
           nb::gil_scoped_release release;
-          kept = calibgraph::recover_covariances(n, dims.data(), parents.data(), parent_offsets.data(), R.data(),
-                                                 R_offsets.data(), S.data(), S_offsets.data(), keep.data(),
-                                                 keep.shape(0), marginals.data());
+          calibgraph::recover_covariances(n, dims.data(), parents.data(), parent_offsets.data(), R.data(),
+                                          R_offsets.data(), S.data(), S_offsets.data(), marginals.data());
         } catch (const std::runtime_error& exc) {
           throw nb::value_error(exc.what());
         }
-        nb::list joints;
-        for (auto& k : kept) joints.append(nb::make_tuple(k.conditional, k.members, k.matrix));
-        return nb::make_tuple(marginals, joints);
+        return marginals;
       },
-      "dims"_a, "parents"_a, "parent_offsets"_a, "R"_a, "R_offsets"_a, "S"_a, "S_offsets"_a, "keep"_a,
-      "Marginal covariances of a square-root Bayes net (flattened d x d blocks) and the kept joints.");
+      "dims"_a, "parents"_a, "parent_offsets"_a, "R"_a, "R_offsets"_a, "S"_a, "S_offsets"_a,
+      "Marginal covariances of a square-root Bayes net (flattened d x d blocks).");
 }
