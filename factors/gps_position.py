@@ -49,8 +49,11 @@ def config_parts(bindings: Mapping[str, Binding], params: Mapping[str, Any]):
     return slot, data, noise
 
 
-def _custom(noise, keys_cols, evaluate):
-    """A CustomFactor over the variable slots in ``keys_cols`` [(key, columns of the C++ output)]."""
+def _custom(noise, pose: int, velocity: int, optional: list[tuple[Slot, slice]], evaluate):
+    """A CustomFactor on the pose (columns 1-6 of the C++ output), the velocity (7-9) and each
+    optional slot that is a variable, with its columns."""
+    keys_cols = [(pose, slice(1, 7)), (velocity, slice(7, 10))]
+    keys_cols += [(slot.key, cols) for slot, cols in optional if slot.key is not None]
     keys = [k for k, _ in keys_cols]
     cols = [c for _, c in keys_cols]
 
@@ -110,12 +113,9 @@ class GpsPositionFactor(Factor):
             self.lever_arm.read(values), float(self.time_offset.read(values)[0]), self.bias.read(values), self.data)
 
     def gtsam_factor(self) -> gtsam.CustomFactor:
-        slots = [(self.pose, slice(1, 7)), (self.velocity, slice(7, 10))]
-        for slot, cols in ((self.lever_arm, slice(10, 13)), (self.time_offset, slice(13, 14)),
-                           (self.bias, slice(14, 17))):
-            if slot.key is not None:
-                slots.append((slot.key, cols))
-        return _custom(self.noise, slots, self.evaluate)
+        return _custom(self.noise, self.pose, self.velocity, [
+            (self.lever_arm, slice(10, 13)), (self.time_offset, slice(13, 14)), (self.bias, slice(14, 17))],
+            self.evaluate)
 
     @classmethod
     def from_config(cls, bindings: Mapping[str, Binding], params: Mapping[str, Any]) -> "GpsPositionFactor":

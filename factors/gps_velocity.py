@@ -45,11 +45,8 @@ class GpsVelocityFactor(Factor):
             self.lever_arm.read(values), float(self.time_offset.read(values)[0]), self.data)
 
     def gtsam_factor(self) -> gtsam.CustomFactor:
-        slots = [(self.pose, slice(1, 7)), (self.velocity, slice(7, 10))]
-        for slot, cols in ((self.lever_arm, slice(10, 13)), (self.time_offset, slice(13, 14))):
-            if slot.key is not None:
-                slots.append((slot.key, cols))
-        return _custom(self.noise, slots, self.evaluate)
+        return _custom(self.noise, self.pose, self.velocity,
+                       [(self.lever_arm, slice(10, 13)), (self.time_offset, slice(13, 14))], self.evaluate)
 
     @classmethod
     def from_config(cls, bindings: Mapping[str, Binding], params: Mapping[str, Any]) -> "GpsVelocityFactor":
