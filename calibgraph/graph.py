@@ -50,13 +50,18 @@ class Graph:
 
     def solve(self, *, max_iterations: int = 100, relative_tolerance: float = 1e-8, label: str | None = None,
               values: gtsam.Values | None = None, ordering: list[int] | None = None) -> SolveResult:
-        """Levenberg-Marquardt from ``values`` (default: the start values); with a ``label``, each
-        iteration is logged (long solves show progress)."""
+        """Levenberg-Marquardt from ``values`` (default: the start values); with a ``label``, a
+        long solve shows its progress (an iteration line at most once a second) and every solve
+        its outcome."""
         start = time.perf_counter()
+        last = [start]
 
         def progress(iteration: int, error: float, lam: float) -> None:
-            log.info("  %s: iteration %d, cost %.6g, lambda %.1e, %.1f s", label, iteration, error, lam,
-                     time.perf_counter() - start)
+            now = time.perf_counter()
+            if now - last[0] >= 1.0:
+                last[0] = now
+                log.info("  %s: iteration %d, cost %.6g, lambda %.1e, %.1f s", label, iteration, error, lam,
+                         now - start)
 
         result = levenberg_marquardt(self.graph, self.values if values is None else values,
                                      max_iterations=max_iterations, relative_tolerance=relative_tolerance,

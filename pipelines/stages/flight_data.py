@@ -159,7 +159,7 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
     if gps is None:
         raise InputError(files, "no GPS fixes: the flight graph needs an absolute sensor "
                          f"(found: {', '.join(dataset.sensors()) or 'nothing'})",
-                         hint="a log with GPS (vehicle_gps_position, GPS_RAW_INT, NavSatFix, GPS)")
+                         hint="pass a log with GPS fixes (vehicle_gps_position, GPS_RAW_INT, NavSatFix, GPS)")
     dropped: dict[str, int] = {}
 
     # IMU: the gyroscope's clock, the accelerometer interpolated onto it (same clock, one log).
