@@ -27,6 +27,8 @@ nanobind_add_module(_core NB_STATIC
   src/triad_norm.cpp
   src/gyro_integration.cpp
   src/gps_arm.cpp
+  src/height.cpp
+  src/mag_flight.cpp
   src/covariance_recovery.cpp)
 target_include_directories(_core PRIVATE src)
 find_package(Threads REQUIRED)

@@ -9,6 +9,8 @@
 #include "covariance_recovery.h"
 #include "gps_arm.h"
 #include "gyro_integration.h"
+#include "height.h"
+#include "mag_flight.h"
 #include "static_detector.h"
 #include "triad_norm.h"
 
@@ -169,6 +171,54 @@ NB_MODULE(_core, mod) {
       },
       "T"_a, "v"_a, "r"_a, "dt"_a, "data"_a,
       "GPS velocity error with lever arm and time offset (3, 14): [e | d/dpose(6) | d/dv | d/dr | d/ddt].");
+
+  mod.def(
+      "baro_height",
+      [](Array2 T, Array1 v, double bias, double delta, Array1 omega, Array1 f, double g, Array1 tau0, Array1 h) {
+        require(T.shape(0) == 4 && T.shape(1) == 4, "T must have shape (4, 4)");
+        require(v.shape(0) == 3 && omega.shape(0) == 3 && f.shape(0) == 3, "v, omega and f must have 3 entries");
+        const std::size_t n = tau0.shape(0);
+        require(h.shape(0) == n, "tau0 and h must have the same length");
+        Out2 out = new_out2(n, 12);
+        calibgraph::baro_height(T.data(), v.data(), bias, delta, omega.data(), f.data(), g, tau0.data(), h.data(), n,
+                                out.data());
+        return out;
+      },
+      "T"_a, "v"_a, "bias"_a, "delta"_a, "omega"_a, "f"_a, "g"_a, "tau0"_a, "h"_a,
+      "Barometric height errors (n, 12): [e | d/dpose(6) | d/dv(3) | d/db | d/ddelta].");
+
+  mod.def(
+      "ray_plane",
+      [](Array2 T, Array1 v, Array1 r, double z_g, double delta, Array1 omega, Array1 f, double g, Array1 tau0,
+         Array1 d, Array2 u) {
+        require(T.shape(0) == 4 && T.shape(1) == 4, "T must have shape (4, 4)");
+        require(v.shape(0) == 3 && r.shape(0) == 3 && omega.shape(0) == 3 && f.shape(0) == 3,
+                "v, r, omega and f must have 3 entries");
+        const std::size_t n = tau0.shape(0);
+        require(d.shape(0) == n && u.shape(0) == n && u.shape(1) == 3, "need d of shape (n,) and u of shape (n, 3)");
+        Out2 out = new_out2(n, 15);
+        calibgraph::ray_plane(T.data(), v.data(), r.data(), z_g, delta, omega.data(), f.data(), g, tau0.data(),
+                              d.data(), u.data(), n, out.data());
+        return out;
+      },
+      "T"_a, "v"_a, "r"_a, "z_g"_a, "delta"_a, "omega"_a, "f"_a, "g"_a, "tau0"_a, "d"_a, "u"_a,
+      "Ray-plane range errors (n, 15): [e | d/dpose(6) | d/dv(3) | d/dr(3) | d/dz_g | d/ddelta].");
+
+  mod.def(
+      "mag_field",
+      [](Array2 T, Array1 m_e, Array1 b, Array2 R_bm, double delta, Array1 omega, Array1 tau0, Array2 m) {
+        require(T.shape(0) == 4 && T.shape(1) == 4, "T must have shape (4, 4)");
+        require(R_bm.shape(0) == 3 && R_bm.shape(1) == 3, "R_bm must have shape (3, 3)");
+        require(m_e.shape(0) == 3 && b.shape(0) == 3 && omega.shape(0) == 3, "m_e, b and omega must have 3 entries");
+        const std::size_t n = tau0.shape(0);
+        require(m.shape(0) == n && m.shape(1) == 3, "m must have shape (n, 3) with n = len(tau0)");
+        Out2 out = new_out2(3 * n, 17);
+        calibgraph::mag_field(T.data(), m_e.data(), b.data(), R_bm.data(), delta, omega.data(), tau0.data(), m.data(),
+                              n, out.data());
+        return out;
+      },
+      "T"_a, "m_e"_a, "b"_a, "R_bm"_a, "delta"_a, "omega"_a, "tau0"_a, "m"_a,
+      "In-flight magnetometer errors (3n, 17), sample-major rows: [e | d/dpose(6) | d/dm_e | d/db | d/dR_bm | d/ddelta].");
 
   mod.def(
       "recover_covariances",

@@ -1,0 +1,106 @@
+"""In-flight magnetometer, batched: the Earth field along the carried attitude, with hard iron."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import gtsam
+import numpy as np
+
+from calibgraph import _core
+from calibgraph.factors.barometer import config_slot, rows
+from calibgraph.factors.gps_position import Slot
+from calibgraph.factors.registry import Binding, Factor, Variable
+
+
+@dataclass(frozen=True)
+class RotSlot:
+    """A rotation input that is either a Rot3 graph variable (``key``) or held at ``value`` (3x3)."""
+
+    key: int | None
+    value: np.ndarray
+
+    @classmethod
+    def of(cls, key: int | None, value=None) -> "RotSlot":
+        value = np.eye(3) if value is None else value
+        value = value.matrix() if isinstance(value, gtsam.Rot3) else value
+        return cls(key, np.ascontiguousarray(np.asarray(value, dtype=float).reshape(3, 3)).copy())
+
+    def read(self, values: gtsam.Values) -> np.ndarray:
+        return self.value if self.key is None else np.ascontiguousarray(values.atRot3(self.key).matrix(), dtype=float)
+
+
+def _custom(noise, pose: int, optional: list[tuple[Slot | RotSlot, slice]], evaluate):
+    """A CustomFactor on the pose (columns 1-6 of the C++ output) and each optional slot that is
+    a variable, with its columns."""
+    keys_cols = [(pose, slice(1, 7))] + [(slot.key, cols) for slot, cols in optional if slot.key is not None]
+    keys = [k for k, _ in keys_cols]
+    cols = [c for _, c in keys_cols]
+
+    def error(this, values, jacobians):
+        out = evaluate(values)
+        if jacobians is not None:
+            for i, c in enumerate(cols):
+                jacobians[i] = out[:, c]
+        return out[:, 0].copy()
+
+    return gtsam.CustomFactor(noise, keys, error)
+
+
+class MagnetometerFlightFactor(Factor):
+    """In-flight magnetometer: ``e_i = R_bmᵀ R(τ_i)ᵀ m_e + b - m_i``, ``τ_i = (t_i - t_k) - δt``, 3 rows a sample.
+
+    The lecture's ``m_m = Rᵀ m_e + b_m + n_m`` with the magnetometer's own axes: ``m_i`` is the
+    bench-calibrated reading (soft iron and scale removed) in the magnetometer frame, ``m_e`` the
+    Earth field in NED, ``b`` the in-flight hard iron (magnetometer frame: the vehicle's own
+    field, motors and wiring), ``R_bm`` the magnetometer-to-body rotation. One factor holds the
+    ``n`` samples around keyframe ``k``; a sample stamped ``t_i`` measures at true time
+    ``t_i - δt``, at ``τ_i = τ0_i - δt`` from the keyframe, where the attitude is carried with the
+    keyframe's body rate ``ω`` (data): ``R(τ) = R Exp(ω τ)``. The error is sample-major
+    ``[x_0, y_0, z_0, x_1, ...]`` (3n). The pose's translation does not enter (its Jacobian
+    columns are zero) and there is no velocity. Field, hard iron and time offset may each be a
+    variable or held (Vector3, Vector3, Vector1); ``R_bm`` a Rot3 variable (right perturbation
+    ``R_bm Exp(δφ)``) or held. Error and Jacobians in C++ (``cpp/src/mag_flight.cpp``), exact.
+    """
+
+    name = "magnetometer_flight"
+    variables = (
+        Variable("pose", "Pose3", "body pose (FRD in NED) at the keyframe"),
+        Variable("field", "Vector3", "Earth field m_e in NED, the reading's units (optional)"),
+        Variable("bias", "Vector3", "in-flight hard iron b, magnetometer frame (optional)"),
+        Variable("rotation", "Rot3", "magnetometer frame to body frame, R_bm (optional)"),
+        Variable("time_offset", "Vector1", "magnetometer latency δt, s (optional)"),
+    )
+
+    def __init__(self, pose: int, field: Slot, bias: Slot, rotation: RotSlot, time_offset: Slot, tau0, m, omega,
+                 noise: gtsam.noiseModel.Base):
+        self.pose = pose
+        self.field, self.bias, self.rotation, self.time_offset = field, bias, rotation, time_offset
+        self.tau0 = rows(tau0)
+        self.m = np.ascontiguousarray(np.asarray(m, dtype=float).reshape(len(self.tau0), 3))
+        self.omega = rows(omega, 3)
+        self.noise = noise
+
+    def evaluate(self, values: gtsam.Values) -> np.ndarray:
+        """The C++ output (3n, 17): error, then d/dpose, d/dm_e, d/db, d/dR_bm, d/dδt."""
+        return _core.mag_field(
+            values.atPose3(self.pose).matrix(), self.field.read(values), self.bias.read(values),
+            self.rotation.read(values), float(self.time_offset.read(values)[0]), self.omega, self.tau0, self.m)
+
+    def gtsam_factor(self) -> gtsam.CustomFactor:
+        return _custom(self.noise, self.pose, [
+            (self.field, slice(7, 10)), (self.bias, slice(10, 13)), (self.rotation, slice(13, 16)),
+            (self.time_offset, slice(16, 17))], self.evaluate)
+
+    @classmethod
+    def from_config(cls, bindings: Mapping[str, Binding], params: Mapping[str, Any]) -> "MagnetometerFlightFactor":
+        slot = config_slot(bindings, params)
+        m = np.asarray(params["m"], dtype=float).reshape(-1, 3)
+        n = len(m)
+        b = bindings.get("rotation")
+        rotation = RotSlot.of(b.key, b.value) if b is not None else RotSlot.of(None, params.get("R_bm"))
+        sigma = np.tile(np.broadcast_to(np.asarray(params["sigma"], float), (3,)), n)
+        return cls(bindings["pose"].key, slot("field", params.get("m_e", np.zeros(3))), slot("bias", np.zeros(3)),
+                   rotation, slot("time_offset", [0.0]), rows(params.get("tau0", 0.0), n), m,
+                   params.get("omega", np.zeros(3)), gtsam.noiseModel.Diagonal.Sigmas(sigma))
