@@ -45,3 +45,12 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """A rotation drawn uniformly from SO(3)."""
     return quat_to_matrix(rng.normal(size=4))
+
+
+def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad; ZYX Euler angles) -> ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    r, p, y = (float(x) for x in rpy)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])

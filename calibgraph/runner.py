@@ -69,7 +69,7 @@ def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str]) -> 
     return dataset
 
 
-PRIOR_NAMES = {"flight": ("imu",)}  # pipeline -> the --prior names it takes
+PRIOR_NAMES = {"flight": ("imu", "mag")}  # pipeline -> the --prior names it takes
 
 
 def parse_priors(priors: Sequence[str], pipeline) -> dict[str, Path]:

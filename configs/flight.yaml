@@ -92,6 +92,106 @@ odometry:                       # wheel odometry (nav_msgs/Odometry): the body-f
     kernel: huber               # wheel slip
     k: 2.0
 
+# Aiding sensors, each used where the log has it (use: auto), in the same graph, its samples
+# batched by keyframe; each carried over its time offset as the GPS fix is (a sample stamped t
+# measures at t - time_offset). Lever arms in the body frame (FRD, m); rpy_deg: the sensor
+# frame's roll, pitch, yaw in the body (R = Rz Ry Rx), deg.
+baro:                           # d_baro = -p_z + b_baro + n, db_baro/dt = n_b (lecture model)
+  use: auto                     # auto: where the log has it; true: required; false: ignored
+  sigma_m: auto                 # m, 1-sigma of a height: auto = from the readings' sample-to-sample scatter
+  reference_pa: auto            # Pa, the pressure of height 0: auto = the mean of the first still period
+  temperature: auto             # ISA heights with the logged temperature at the reference (auto) or
+                                # the ISA's 15 degC (isa)
+  spike_m: 3.0                  # m: a reading this far from the median of the second around it is dropped
+  bias:
+    prior_sigma_m: 20.0         # m, about the start value (the median of height + p_z)
+    random_walk: 0.05           # m/sqrt(s): weather and the board's warming move the bias
+  time_offset:                  # the barometer's lag, s (filtering in the sensor and the driver)
+    estimate: auto              # auto: held at the prior when its sigma exceeds max_sigma_s
+    prior_s: 0.0
+    prior_sigma_s: 0.1
+    max_sigma_s: 0.05
+  robust:
+    kernel: huber
+    k: 2.0
+
+range:                          # downward range finder (sonar, lidar): a ray to the ground plane,
+                                # d = (z_g - (p + R r)_z) / (R R_s e_z)_z; the lecture's d = -p_z / (cos theta cos phi)
+                                # is r = 0, R_s = I, z_g = 0
+  use: auto
+  rpy_deg: [0.0, 0.0, 0.0]      # mounting: the boresight is the sensor's +z; must point within 30 deg of down
+  min_m: 0.1                    # m: readings below are dropped (counted)
+  max_m: auto                   # m: readings above are dropped; auto: 40 m
+  sigma_m: 0.05                 # m, 1-sigma of a reading
+  lever_arm:                    # the sensor's position in the body, m; its vertical part and the
+                                # ground height are one unknown (held at the prior by auto)
+    estimate: auto              # auto: the axes whose sigma exceeds max_sigma_m held at the prior
+    prior: [0.0, 0.0, 0.0]
+    prior_sigma_m: 0.2
+    max_sigma_m: 0.05
+  time_offset:
+    estimate: auto
+    prior_s: 0.0
+    prior_sigma_s: 0.1
+    max_sigma_s: 0.02
+  ground:                       # the ground plane's NED z under the vehicle (shared with the laser)
+    model: random_walk          # random_walk (terrain that changes slowly) or constant (flat ground)
+    random_walk: 0.02           # m/sqrt(s)
+    prior_sigma_m: 10.0         # m, about the start value from the first readings
+  robust:                       # obstacles under the vehicle
+    kernel: cauchy
+    k: 2.0
+
+laser:                          # 2D laser scanner measuring height (sensor_msgs/LaserScan)
+  use: auto
+  model: beams                  # beams: each beam a ray to the ground plane (exact); mean: the lecture's
+                                # (1/M) sum d_i cos psi_i against -p_z / (cos theta cos phi)
+  rpy_deg: [0.0, -90.0, 0.0]    # mounting of the scanner frame (beam psi along [cos psi, sin psi, 0]);
+                                # the default turns its x axis (psi = 0) straight down
+  psi_max_deg: 30.0             # deg: the beams within this of the scanner's x axis are used
+  max_beams: 31                 # at most this many of them per scan, evenly spread
+  sigma_m: 0.03                 # m, 1-sigma of a beam
+  off_plane_m: 0.3              # m: a beam this far from the scan's median height hit something else
+  lever_arm:
+    estimate: auto
+    prior: [0.0, 0.0, 0.0]
+    prior_sigma_m: 0.2
+    max_sigma_m: 0.05
+  time_offset:
+    estimate: auto
+    prior_s: 0.0
+    prior_sigma_s: 0.1
+    max_sigma_s: 0.02
+  robust:
+    kernel: huber
+    k: 2.0
+
+mag:                            # m = R_bm^T R^T m_e + b_m + n, db_m/dt = n_b, after the bench calibration
+                                # T K (raw - b) of --prior mag=DIR/calibration.yaml (else as logged)
+  use: auto
+  sigma: auto                   # 1-sigma per axis in the calibrated units: auto = from the readings' scatter
+  field:                        # the Earth field m_e, NED
+    source: wmm                 # wmm: the World Magnetic Model 2025 (pygeomag) at the origin, as a prior;
+                                # estimate: from the flight alone
+    year: auto                  # decimal year for the model: auto = the log's GPS date, else today
+    prior_sigma: 0.03           # gauss per axis about the model (local anomalies, the calibration's scale)
+  rotation:                     # R_bm, the magnetometer's frame into the body: prior the bench alignment
+                                # (R_body_mag of --prior mag) or identity
+    estimate: auto              # auto: held at the prior when its sigma exceeds max_sigma_deg
+    prior_sigma_deg: 5.0
+    max_sigma_deg: 2.0
+  bias:                         # the in-flight hard iron left after the bench calibration
+    prior_sigma: 0.3            # gauss, about zero
+    random_walk: 0.001          # gauss/sqrt(s)
+  time_offset:
+    estimate: false             # as for the barometer; false: held at prior_s
+    prior_s: 0.0
+    prior_sigma_s: 0.1
+    max_sigma_s: 0.02
+  robust:
+    kernel: huber
+    k: 2.0
+
 solver:
   max_iterations: 50
   relative_tolerance: 1.0e-06   # stop when the cost falls by less than this fraction

@@ -23,7 +23,7 @@ from calibgraph.config import (
 )
 from calibgraph.pipelines.base import Context, Pipeline
 from calibgraph.pipelines.imu_intrinsics import InputConfig, ReportConfig
-from calibgraph.pipelines.stages import flight_data, flight_graph, flight_init, flight_results
+from calibgraph.pipelines.stages import flight_data, flight_graph, flight_init, flight_results, flight_sensors
 from calibgraph.pipelines.stages.results import write_calibration
 
 log = logging.getLogger("calibgraph")
@@ -123,6 +123,105 @@ class OdometryConfig(Strict):
         return value
 
 
+class SensorOffsetConfig(Strict):
+    estimate: Auto = "auto"  # auto: held at the prior when its sigma exceeds max_sigma_s
+    prior_s: float = 0.0
+    prior_sigma_s: float = Field(0.1, gt=0)
+    max_sigma_s: float = Field(0.02, gt=0)
+
+
+class SensorLeverConfig(Strict):
+    estimate: Auto = "auto"
+    prior: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
+    prior_sigma_m: float = Field(0.2, gt=0)
+    max_sigma_m: float = Field(0.05, gt=0)
+
+
+class BaroBiasConfig(Strict):
+    prior_sigma_m: float = Field(20.0, gt=0)
+    random_walk: float = Field(0.05, gt=0)
+
+
+class BaroConfig(Strict):
+    use: Auto = "auto"
+    sigma_m: Union[Literal["auto"], float] = "auto"
+    reference_pa: Union[Literal["auto"], float] = "auto"
+    temperature: Literal["auto", "isa"] = "auto"
+    spike_m: float = Field(3.0, gt=0)
+    bias: BaroBiasConfig = Field(default_factory=BaroBiasConfig)
+    time_offset: SensorOffsetConfig = Field(default_factory=lambda: SensorOffsetConfig(max_sigma_s=0.05))
+    robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="huber", k=2.0))
+
+    _s = field_validator("sigma_m")(classmethod(lambda cls, v: auto_or_positive(
+        v, "m; auto: from the readings' sample-to-sample scatter")))
+    _r = field_validator("reference_pa")(classmethod(lambda cls, v: auto_or_positive(
+        v, "Pa; auto: the mean pressure of the first still period")))
+
+
+class GroundConfig(Strict):
+    model: Literal["random_walk", "constant"] = "random_walk"
+    random_walk: float = Field(0.02, gt=0)
+    prior_sigma_m: float = Field(10.0, gt=0)
+
+
+class RangeConfig(Strict):
+    use: Auto = "auto"
+    rpy_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
+    min_m: float = Field(0.1, ge=0)
+    max_m: Union[Literal["auto"], float] = "auto"
+    sigma_m: float = Field(0.05, gt=0)
+    lever_arm: SensorLeverConfig = Field(default_factory=SensorLeverConfig)
+    time_offset: SensorOffsetConfig = Field(default_factory=SensorOffsetConfig)
+    ground: GroundConfig = Field(default_factory=GroundConfig)
+    robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="cauchy", k=2.0))
+
+    _m = field_validator("max_m")(classmethod(lambda cls, v: auto_or_positive(
+        v, "m; auto: the sensor's own maximum where the log says, else 40 m")))
+
+
+class LaserConfig(Strict):
+    use: Auto = "auto"
+    model: Literal["beams", "mean"] = "beams"
+    rpy_deg: list[float] = Field(default_factory=lambda: [0.0, -90.0, 0.0], min_length=3, max_length=3)
+    psi_max_deg: float = Field(30.0, gt=0, le=80)
+    max_beams: int = Field(31, ge=1)
+    sigma_m: float = Field(0.03, gt=0)
+    off_plane_m: float = Field(0.3, gt=0)
+    lever_arm: SensorLeverConfig = Field(default_factory=SensorLeverConfig)
+    time_offset: SensorOffsetConfig = Field(default_factory=SensorOffsetConfig)
+    robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="huber", k=2.0))
+
+
+class MagFieldConfig(Strict):
+    source: Literal["wmm", "estimate"] = "wmm"
+    year: Union[Literal["auto"], float] = "auto"
+    prior_sigma: float = Field(0.03, gt=0)
+
+
+class MagRotationConfig(Strict):
+    estimate: Auto = "auto"
+    prior_sigma_deg: float = Field(5.0, gt=0)
+    max_sigma_deg: float = Field(2.0, gt=0)
+
+
+class MagBiasConfig(Strict):
+    prior_sigma: float = Field(0.3, gt=0)
+    random_walk: float = Field(1.0e-3, gt=0)
+
+
+class MagConfig(Strict):
+    use: Auto = "auto"
+    sigma: Union[Literal["auto"], float] = "auto"
+    field: MagFieldConfig = Field(default_factory=MagFieldConfig)
+    rotation: MagRotationConfig = Field(default_factory=MagRotationConfig)
+    bias: MagBiasConfig = Field(default_factory=MagBiasConfig)
+    time_offset: SensorOffsetConfig = Field(default_factory=lambda: SensorOffsetConfig(estimate=False))
+    robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="huber", k=2.0))
+
+    _s = field_validator("sigma")(classmethod(lambda cls, v: auto_or_positive(
+        v, "the calibrated reading's units (gauss); auto: from the readings' sample-to-sample scatter")))
+
+
 class FlightConfig(Strict):
     pipeline: Literal["flight"]
     gravity: Union[float, GravityLocation] = 9.80665
@@ -131,6 +230,10 @@ class FlightConfig(Strict):
     imu: ImuConfig = Field(default_factory=ImuConfig)
     gps: GpsConfig = Field(default_factory=GpsConfig)
     odometry: OdometryConfig = Field(default_factory=OdometryConfig)
+    baro: BaroConfig = Field(default_factory=BaroConfig)
+    range: RangeConfig = Field(default_factory=RangeConfig)
+    laser: LaserConfig = Field(default_factory=LaserConfig)
+    mag: MagConfig = Field(default_factory=MagConfig)
     solver: SolverConfig = Field(default_factory=lambda: SolverConfig(max_iterations=50, relative_tolerance=1e-6))
     report: ReportConfig = Field(default_factory=ReportConfig)
 
@@ -178,12 +281,27 @@ class InitStage:
         ctx.results["flight_start"] = start
 
 
+class AidingStage:
+    name = "aiding sensors"
+
+    def run(self, ctx: Context) -> None:
+        cfg: FlightConfig = ctx.config  # type: ignore[assignment]
+        aid = flight_sensors.prepare(ctx.dataset, ctx.results["flight_data"], ctx.results["flight_start"].still, cfg,
+                                     ctx.priors.get("mag"))
+        used = [name for name in ("baro", "range", "laser", "mag") if getattr(aid, name) is not None]
+        log.info("  aiding sensors: %s", ", ".join(used) or "none in the log")
+        for note in aid.notes:
+            log.info("  %s", note)
+        ctx.dataset.notes.extend(aid.notes)
+        ctx.results["flight_aiding"] = aid
+
+
 class SolveStage:
     name = "flight graph"
 
     def run(self, ctx: Context) -> None:
         ctx.results["flight_solution"] = flight_graph.solve(ctx.results["flight_data"], ctx.results["flight_start"],
-                                                            ctx.config)
+                                                            ctx.config, ctx.results.get("flight_aiding"))
 
 
 class ResultsStage:
@@ -248,7 +366,7 @@ PIPELINE = Pipeline(
     name="flight",
     description="trajectory, IMU biases, GPS lever arm, time offset and bias from a flight log",
     config_model=FlightConfig,
-    stages=(DataStage(), InitStage(), SolveStage(), ResultsStage(), ReportStage()),
-    sensors=("accel", "gyro", "gps", "gps_vel", "odometry", "mag", "baro", "range", "attitude", "reference"),
+    stages=(DataStage(), InitStage(), AidingStage(), SolveStage(), ResultsStage(), ReportStage()),
+    sensors=("accel", "gyro", "gps", "gps_vel", "odometry", "mag", "baro", "range", "scan", "attitude", "reference"),
     summary=summary,
 )

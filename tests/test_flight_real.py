@@ -47,6 +47,38 @@ def test_px4_says_what_it_could_not_observe(px4):
     assert g["residual_rms_m"][0] < 0.45
 
 
+def test_px4_lidar_and_barometer_agree_after_calibration(px4):
+    """The flight's downward lidar, barometer and magnetometer in the same graph: the barometer's
+    height (its bias removed) against the lidar's height above the ground is a line of slope 1
+    within 5 %, and the fits are at their sensors' noise."""
+    f = px4.results["flight"]
+    rng, baro, mag = f["range"], f["baro"], f["mag"]
+    assert rng["valid"] > 300 and rng["residual_rms_m"] < 0.1  # lidar-lite class: a few cm
+    assert rng["offset_sigma_m"] < 0.5 and rng["offset_m"] > 0  # the ground below the take-off point
+    rel = f["height_agreement"]["range_vs_baro"]
+    assert abs(rel["slope"] - 1.0) < 0.05, rel
+    assert rel["residual_rms_m"] < 1.5 * baro["sigma_m"], (rel, baro)
+    assert baro["residual_rms_m"] < 1.5 * baro["sigma_m"] and baro["bias_sigma_m"] < 0.5
+    # PX4's vehicle_magnetometer is calibrated and rotated into the body: the in-flight hard iron
+    # is small and the rotation close to identity
+    assert np.abs(mag["b"]).max() < 0.05 and np.abs(mag["R_body_mag_rpy_deg"]).max() < 10
+    assert max(mag["residual_rms"]) < 2 * mag["sigma"]
+    share = f["information"]["height_share"]
+    assert share["range"] > share["baro"] and share["range"] > share["gps"]
+
+
+def test_px4_height_sensors_tighten_the_vertical_track(px4, tmp_path):
+    """Without the barometer and the lidar the track's height follows the receiver's (0.75 m) alone:
+    with them it agrees with the autopilot's own estimate better."""
+    logging.getLogger("calibgraph").setLevel(logging.WARNING)
+    bare = run("flight", [InputSpec(PX4_LIDAR)], tmp_path / "bare",
+               ["report.plots=false", "baro.use=false", "range.use=false", "mag.use=false"])
+    assert "range" not in bare.results["flight"] and "baro" not in bare.results["flight"]
+    with_sensors = px4.results["flight"]["reference"]["vertical_rms_m"]
+    without = bare.results["flight"]["reference"]["vertical_rms_m"]
+    assert with_sensors < 0.7 * without, (with_sensors, without)
+
+
 def test_husky_odometer_rotation(tmp_path):
     """A Clearpath Husky with its IMU mounted on its side: the odometer's frame is found in the
     IMU's (the robot's forward axis is the IMU's z axis), the wheel speeds fit the track, and two

@@ -14,6 +14,14 @@ bias ``g_j``. Factors:
   ``BetweenFactorPoint3(g_j, g_j+1)`` for the receiver bias random walk;
 - :class:`~calibgraph.factors.gps_velocity.GpsVelocityFactor` where the receiver gives velocity;
 - :class:`~calibgraph.factors.body_velocity.BodyVelocityFactor` for wheel odometry (ground robots);
+- the aiding sensors (:mod:`.flight_sensors`), each batched per keyframe: the barometer
+  (:class:`~calibgraph.factors.barometer.BarometerFactor`, its bias a random walk
+  ``BetweenFactorVector`` chain over the keyframes), the downward range finder and the 2D laser
+  (:class:`~calibgraph.factors.range_finder.RangeFinderFactor`,
+  :class:`~calibgraph.factors.laser_scan.LaserScanFactor`: rays to a ground plane whose height is
+  a random walk), the magnetometer (:class:`~calibgraph.factors.magnetometer_flight.MagnetometerFlightFactor`:
+  the Earth field, the magnetometer-to-body rotation, the in-flight hard iron a random walk);
+  each sensor's lever arm and time offset a constant as the GPS's are;
 - priors: the first IMU bias, the lever arm and time offset (their config priors). The receiver
   bias at the first fix is zero by definition: a constant receiver error and the track's absolute
   position are one unknown, so the track is given in the receiver's frame at its first fix (its
@@ -29,12 +37,17 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, D, G, L, O, V, X
 
+from calibgraph.factors.barometer import BarometerFactor
 from calibgraph.factors.body_velocity import BodyVelocityFactor
+from calibgraph.factors.laser_scan import LaserScanFactor
+from calibgraph.factors.magnetometer_flight import MagnetometerFlightFactor, RotSlot
+from calibgraph.factors.range_finder import RangeFinderFactor
 from calibgraph.factors.gps_position import GpsPositionFactor, Slot, measurement_data
 from calibgraph.factors.gps_velocity import GpsVelocityFactor
 from calibgraph.graph import Covariances, Graph
 from calibgraph.pipelines.stages.flight_data import FlightData, interval_mean
 from calibgraph.pipelines.stages.flight_init import Start
+from calibgraph.pipelines.stages.flight_sensors import Aiding, Batches
 from calibgraph.solver import SolveResult
 
 log = logging.getLogger("calibgraph")
@@ -53,11 +66,45 @@ TIE_LEVER = gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)  # m
 TIE_OFFSET = gtsam.noiseModel.Isotropic.Sigma(1, 1e-7)  # s
 
 
+# Per-keyframe random-walk states of the aiding sensors (symbol characters)
+BARO_BIAS, MAG_BIAS, GROUND = "P", "M", "Z"
+
+
+def sym(char: str, index: int) -> int:
+    return gtsam.symbol(char, index)
+
+
 @dataclass
 class Free:
     lever_arm: bool = True
     time_offset: bool = True
     lever_axes: tuple[bool, bool, bool] = (True, True, True)  # with lever_arm: the axes estimated
+    sensors: dict[str, tuple[bool, ...]] = field(default_factory=dict)  # aiding constant -> axes estimated
+
+
+@dataclass
+class Constant:
+    """A calibration constant of an aiding sensor (lever arm, time offset, field, rotation), one
+    tied copy per segment as the GPS's (see SEGMENT_S); held at its prior when not estimated."""
+
+    name: str  # "range.lever_arm"
+    char: str
+    prior: np.ndarray  # a vector, or the 3x3 matrix of a rotation
+    sigma: np.ndarray  # prior 1-sigma per axis (rad for a rotation)
+    estimate: object = "auto"  # True, False or "auto": held when the flight leaves it undetermined
+    max_sigma: float = np.inf
+    per_axis: bool = False  # "auto" holds the weak axes only (lever arms)
+
+    @property
+    def rotation(self) -> bool:
+        return self.prior.shape == (3, 3)
+
+    def key(self, segment: int = 0) -> int:
+        return sym(self.char, segment)
+
+    @property
+    def dim(self) -> int:
+        return 3 if self.rotation else len(self.prior)
 
 
 @dataclass
@@ -70,6 +117,7 @@ class FlightSolution:
     fix_keyframe: np.ndarray
     held: dict[str, str] = field(default_factory=dict)  # parameter -> why it was held at its prior
     residuals: dict[str, dict] = field(default_factory=dict)  # group -> flight_results.residuals()
+    builder: "FlightGraphBuilder | None" = None  # the aiding sensors' data and constants
 
 
 def preintegrate(data: FlightData, keyframes: np.ndarray, params: gtsam.PreintegrationParams,
@@ -110,8 +158,9 @@ class FlightGraphBuilder:
     """Builds the graph from the data, its start values and the config; rebuilds it with some
     constants held (observability) without preintegrating again."""
 
-    def __init__(self, data: FlightData, start: Start, cfg):
+    def __init__(self, data: FlightData, start: Start, cfg, aid: Aiding | None = None):
         self.data, self.start, self.cfg = data, start, cfg
+        self.aid = aid or Aiding()
         imu = cfg.imu
         params = gtsam.PreintegrationParams.MakeSharedD(data.gravity)
         params.setAccelerometerCovariance(np.diag(data.accel_density ** 2))
@@ -126,6 +175,36 @@ class FlightGraphBuilder:
         self.w_k = w - start.gyro_bias
         self.segment = ((kt - kt[0]) // SEGMENT_S).astype(int)  # each keyframe's segment
         self.df_k = force_rate(data, kt)
+        self.constants = aiding_constants(self.aid, cfg)
+        self.chains = [c for c, on in ((BARO_BIAS, self.aid.baro is not None), (MAG_BIAS, self.aid.mag is not None),
+                                       (GROUND, self._ground_walk)) if on]
+        self._starts = self._chain_starts()
+
+    @property
+    def _ground_walk(self) -> bool:
+        return (self.aid.range is not None or self.aid.laser is not None) and self.cfg.range.ground.model == "random_walk"
+
+    def _chain_starts(self) -> dict[str, np.ndarray]:
+        """Start values of the aiding sensors' random-walk states from the start trajectory."""
+        aid, kt, start = self.aid, self.start.keyframes, self.start
+        out: dict[str, np.ndarray] = {}
+        pz = lambda t: np.interp(t, kt, start.p[:, 2])  # noqa: E731
+        if aid.baro is not None:
+            out["baro"] = np.array([np.median(aid.baro.height + pz(aid.baro.t))])
+        grounds = []
+        Rz = lambda t: start.R[np.clip(np.searchsorted(kt, t), 0, len(kt) - 1)][:, 2, :]  # noqa: E731  (R's row z)
+        if aid.range is not None:
+            c = self.constants["range.lever_arm"].prior
+            rz = Rz(aid.range.t)
+            grounds.append(pz(aid.range.t) + rz @ c + aid.range.distance * (rz @ aid.range.direction))
+        if aid.laser is not None:
+            c = self.constants["laser.lever_arm"].prior
+            u = aid.laser.R_s @ np.array([1.0, 0.0, 0.0])
+            rz = Rz(aid.laser.t)
+            grounds.append(pz(aid.laser.t) + rz @ c + aid.laser.mean * (rz @ u))
+        if grounds:
+            out["ground"] = np.array([np.median(np.concatenate(grounds))])
+        return out
 
     def build(self, free: Free, values: gtsam.Values | None = None) -> Graph:
         data, start, cfg = self.data, self.start, self.cfg
@@ -228,14 +307,176 @@ class FlightGraphBuilder:
                     continue
                 graph.add("odometry", BodyVelocityFactor(X(k), V(k), z, self.w_k[k], self.f_k[k], tj - kt[k],
                                                          data.gravity, noise, rot_key, A0).gtsam_factor())
+        self._add_aiding(graph, free, values)
         return graph
 
+    # -- aiding sensors -------------------------------------------------------------------------
 
-def chronological(graph: Graph, fix_keyframe: np.ndarray, segment: np.ndarray) -> list[int]:
-    """An elimination order for the flight graph: keyframe by keyframe (pose, velocity, bias, then
-    the receiver biases of its fixes), each segment's copies of the constants after its last
-    keyframe, the odometer's rotation last. It fills in no more than COLAMD's and costs nothing
-    to compute, where COLAMD's time grows faster than the flight."""
+    def _constant_slots(self, graph: Graph, free: Free, values) -> dict[str, list]:
+        """Each aiding constant's per-segment slots (variables tied, or the prior held)."""
+        segments = int(self.segment[-1]) + 1
+        slots: dict[str, list] = {}
+        for c in self.constants.values():
+            axes = free.sensors.get(c.name, ())
+            held = not any(axes)
+            if held:
+                slots[c.name] = [RotSlot.of(None, c.prior) if c.rotation else Slot.of(None, c.prior)] * segments
+                continue
+            tie = c.sigma * 1e-6
+            for s_ in range(segments):
+                key = c.key(s_)
+                if c.rotation:
+                    graph.insert(key, values.atRot3(key) if values is not None and values.exists(key)
+                                 else gtsam.Rot3(c.prior))
+                    if s_:
+                        graph.add("tie", gtsam.BetweenFactorRot3(c.key(s_ - 1), key, gtsam.Rot3(),
+                                                                 gtsam.noiseModel.Diagonal.Sigmas(tie)))
+                else:
+                    graph.insert(key, _start(values, key, c.prior.copy()))
+                    if s_:
+                        graph.add("tie", gtsam.BetweenFactorVector(c.key(s_ - 1), key, np.zeros(c.dim),
+                                                                   gtsam.noiseModel.Diagonal.Sigmas(tie)))
+            sig = np.where(axes, c.sigma, c.sigma * 1e-6)
+            noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
+            graph.add("prior", gtsam.PriorFactorRot3(c.key(0), gtsam.Rot3(c.prior), noise) if c.rotation else
+                      gtsam.PriorFactorVector(c.key(0), c.prior.copy(), noise))
+            slots[c.name] = [RotSlot.of(c.key(s_), c.prior) if c.rotation else Slot.of(c.key(s_), c.prior)
+                             for s_ in range(segments)]
+        return slots
+
+    def _chain(self, graph: Graph, char: str, start_value: np.ndarray, prior_sigma: float, walk: float, values,
+               group: str) -> None:
+        """A random-walk state per keyframe: prior on the first, ``BetweenFactorVector`` with
+        sigma ``walk sqrt(dt)`` between consecutive keyframes."""
+        kt = self.start.keyframes
+        dim = len(start_value)
+        for k in range(len(kt)):
+            graph.insert(sym(char, k), _start(values, sym(char, k), start_value.copy()))
+        graph.add("prior", gtsam.PriorFactorVector(sym(char, 0), start_value.copy(),
+                                                   gtsam.noiseModel.Isotropic.Sigma(dim, prior_sigma)))
+        for k in range(len(kt) - 1):
+            sigma = walk * np.sqrt(max(kt[k + 1] - kt[k], 1e-4))
+            graph.add(group, gtsam.BetweenFactorVector(sym(char, k), sym(char, k + 1), np.zeros(dim),
+                                                       gtsam.noiseModel.Isotropic.Sigma(dim, sigma)))
+
+    def _add_aiding(self, graph: Graph, free: Free, values) -> None:
+        aid, cfg, kt, data = self.aid, self.cfg, self.start.keyframes, self.data
+        self.sample_t: dict[str, list[np.ndarray]] = {"baro": [], "range": [], "laser": [], "mag": []}
+        if aid.baro is None and aid.range is None and aid.laser is None and aid.mag is None:
+            return
+        slots = self._constant_slots(graph, free, values)
+        seg = self.segment
+        g = data.gravity
+        if aid.baro is not None:
+            b = aid.baro
+            self._chain(graph, BARO_BIAS, self._starts["baro"], cfg.baro.bias.prior_sigma_m, cfg.baro.bias.random_walk,
+                        values, "baro_bias_walk")
+            for k, rows in zip(*_batches(b.t, kt)):
+                self.sample_t["baro"].append(b.t[rows])
+                noise = _robust(gtsam.noiseModel.Isotropic.Sigma(len(rows), b.sigma), cfg.baro.robust)
+                graph.add("baro", BarometerFactor(
+                    X(k), V(k), Slot.of(sym(BARO_BIAS, k), [0.0]), slots["baro.time_offset"][seg[k]],
+                    b.t[rows] - kt[k], b.height[rows], self.w_k[k], self.f_k[k], g, noise).gtsam_factor())
+        ground = None
+        if aid.range is not None or aid.laser is not None:
+            gcfg = cfg.range.ground
+            if gcfg.model == "random_walk":
+                self._chain(graph, GROUND, self._starts["ground"], gcfg.prior_sigma_m, gcfg.random_walk, values,
+                            "ground_walk")
+                ground = lambda k: Slot.of(sym(GROUND, k), [0.0])  # noqa: E731
+            else:
+                ground = lambda k: slots["range.ground"][seg[k]]  # noqa: E731
+        if aid.range is not None:
+            r = aid.range
+            for k, rows in zip(*_batches(r.t, kt)):
+                self.sample_t["range"].append(r.t[rows])
+                noise = _robust(gtsam.noiseModel.Isotropic.Sigma(len(rows), cfg.range.sigma_m), cfg.range.robust)
+                graph.add("range", RangeFinderFactor(
+                    X(k), V(k), slots["range.lever_arm"][seg[k]], ground(k), slots["range.time_offset"][seg[k]],
+                    r.t[rows] - kt[k], r.distance[rows], np.tile(r.direction, (len(rows), 1)), self.w_k[k],
+                    self.f_k[k], g, noise).gtsam_factor())
+        if aid.laser is not None:
+            sc, lcfg = aid.laser, cfg.laser
+            ks = _nearest(sc.t, kt)
+            boresight = sc.R_s @ np.array([1.0, 0.0, 0.0])
+            for i, k in enumerate(ks):
+                self.sample_t["laser"].append(np.full(len(sc.angles[i]) if lcfg.model == "beams" else 1, sc.t[i]))
+                if lcfg.model == "beams":
+                    noise = _robust(gtsam.noiseModel.Isotropic.Sigma(len(sc.angles[i]), lcfg.sigma_m), lcfg.robust)
+                    graph.add("laser", LaserScanFactor(
+                        X(k), V(k), slots["laser.lever_arm"][seg[k]], ground(k), slots["laser.time_offset"][seg[k]],
+                        float(sc.t[i] - kt[k]), sc.angles[i], sc.ranges[i], sc.R_s, self.w_k[k], self.f_k[k], g,
+                        noise).gtsam_factor())
+                else:  # the lecture's: the beams' mean height along the boresight
+                    noise = _robust(gtsam.noiseModel.Isotropic.Sigma(1, lcfg.sigma_m), lcfg.robust)
+                    graph.add("laser", RangeFinderFactor(
+                        X(k), V(k), slots["laser.lever_arm"][seg[k]], ground(k), slots["laser.time_offset"][seg[k]],
+                        np.array([sc.t[i] - kt[k]]), np.array([sc.mean[i]]), boresight[None, :], self.w_k[k],
+                        self.f_k[k], g, noise).gtsam_factor())
+        if aid.mag is not None:
+            m, mcfg = aid.mag, cfg.mag
+            self._chain(graph, MAG_BIAS, np.zeros(3), mcfg.bias.prior_sigma, mcfg.bias.random_walk, values, "mag_bias_walk")
+            for k, rows in zip(*_batches(m.t, kt)):
+                self.sample_t["mag"].append(m.t[rows])
+                noise = _robust(gtsam.noiseModel.Isotropic.Sigma(3 * len(rows), m.sigma), mcfg.robust)
+                graph.add("mag", MagnetometerFlightFactor(
+                    X(k), slots["mag.field"][seg[k]], Slot.of(sym(MAG_BIAS, k), np.zeros(3)),
+                    slots["mag.rotation"][seg[k]], slots["mag.time_offset"][seg[k]], m.t[rows] - kt[k], m.m[rows],
+                    self.w_k[k], noise).gtsam_factor())
+
+
+def aiding_constants(aid: Aiding, cfg) -> dict[str, Constant]:
+    """The constants of the aiding sensors present, with their priors from the config."""
+    out: dict[str, Constant] = {}
+
+    def offset(name: str, char: str, ocfg) -> None:
+        out[name] = Constant(name, char, np.array([ocfg.prior_s]), np.array([ocfg.prior_sigma_s]), ocfg.estimate,
+                             ocfg.max_sigma_s)
+
+    if aid.baro is not None:
+        offset("baro.time_offset", "p", cfg.baro.time_offset)
+    for sensor, char, present in (("range", "e", aid.range), ("laser", "s", aid.laser)):
+        if present is None:
+            continue
+        scfg = getattr(cfg, sensor)
+        lcfg = scfg.lever_arm
+        out[f"{sensor}.lever_arm"] = Constant(f"{sensor}.lever_arm", char.upper(), np.asarray(lcfg.prior, float),
+                                              np.full(3, lcfg.prior_sigma_m), lcfg.estimate, lcfg.max_sigma_m,
+                                              per_axis=True)
+        offset(f"{sensor}.time_offset", char, scfg.time_offset)
+    if (aid.range is not None or aid.laser is not None) and cfg.range.ground.model == "constant":
+        out["range.ground"] = Constant("range.ground", "z", np.zeros(1), np.array([cfg.range.ground.prior_sigma_m]),
+                                       True)
+    if aid.mag is not None:
+        mcfg = aid_cfg = cfg.mag
+        scale = np.linalg.norm(aid.mag.field_prior)
+        sig = mcfg.field.prior_sigma if aid.mag.field_source.startswith("WMM") else scale
+        out["mag.field"] = Constant("mag.field", "F", aid.mag.field_prior.copy(), np.full(3, sig), True)
+        rcfg = aid_cfg.rotation
+        out["mag.rotation"] = Constant("mag.rotation", "J", aid.mag.R_bm.copy(),
+                                       np.full(3, np.radians(rcfg.prior_sigma_deg)), rcfg.estimate,
+                                       np.radians(rcfg.max_sigma_deg))
+        offset("mag.time_offset", "m", mcfg.time_offset)
+    return out
+
+
+def _nearest(t: np.ndarray, kt: np.ndarray) -> np.ndarray:
+    k = np.clip(np.searchsorted(kt, t), 1, len(kt) - 1)
+    return np.where(np.abs(kt[k - 1] - t) <= np.abs(kt[k] - t), k - 1, k)
+
+
+def _batches(t: np.ndarray, kt: np.ndarray):
+    b = Batches.of(t, kt)
+    return [int(k) for k in b.keyframe], b.rows
+
+
+def chronological(graph: Graph, fix_keyframe: np.ndarray, segment: np.ndarray, chains: list[str] = (),
+                  constants: list[str] = ()) -> list[int]:
+    """An elimination order for the flight graph: keyframe by keyframe (pose, velocity, bias, the
+    aiding sensors' random-walk states ``chains``, then the receiver biases of its fixes), each
+    segment's copies of the constants (the GPS's, then the aiding sensors' ``constants``
+    characters) after its last keyframe, the odometer's rotation last. It fills in no more than
+    COLAMD's and costs nothing to compute, where COLAMD's time grows faster than the flight."""
     present = graph.values
     by_keyframe: dict[int, list[int]] = {}
     for j, k in enumerate(fix_keyframe):
@@ -243,9 +484,11 @@ def chronological(graph: Graph, fix_keyframe: np.ndarray, segment: np.ndarray) -
             by_keyframe.setdefault(int(k), []).append(G(j))
     order: list[int] = []
     for k in range(len(segment)):
-        order += [X(k), V(k), B(k)] + by_keyframe.get(k, [])
+        order += [X(k), V(k), B(k)] + [c for c in (sym(ch, k) for ch in chains) if present.exists(c)]
+        order += by_keyframe.get(k, [])
         if k + 1 == len(segment) or segment[k + 1] != segment[k]:
-            order += [c for c in (L(int(segment[k])), D(int(segment[k]))) if present.exists(c)]
+            s = int(segment[k])
+            order += [c for c in [L(s), D(s)] + [sym(ch, s) for ch in constants] if present.exists(c)]
     order += [ODOM_ROT] if present.exists(ODOM_ROT) else []
     if len(order) != present.size():
         raise AssertionError("the chronological order misses variables of the flight graph")
@@ -269,19 +512,22 @@ def _wanted(setting) -> bool:
     return setting is not False
 
 
-def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
-    """Solve; where the flight leaves the lever arm or the time offset undetermined (sigma above
-    its ``max_sigma``) and the config says ``auto``, hold it at its prior and solve again."""
-    builder = FlightGraphBuilder(data, start, cfg)
+def solve(data: FlightData, start: Start, cfg, aid: Aiding | None = None) -> FlightSolution:
+    """Solve; where the flight leaves a lever arm, a time offset or another constant undetermined
+    (sigma above its ``max_sigma``) and the config says ``auto``, hold it at its prior and solve
+    again."""
+    builder = FlightGraphBuilder(data, start, cfg, aid)
     gcfg = cfg.gps
     free = Free(_wanted(gcfg.lever_arm.estimate), _wanted(gcfg.time_offset.estimate))
+    free.sensors = {c.name: (_wanted(c.estimate),) * c.dim for c in builder.constants.values()}
+    chars = [c.char for c in builder.constants.values()]
 
     def solve_once(free: Free, values: gtsam.Values | None, label: str):
         graph = builder.build(free, values)
         if values is None:
             log.info("  graph: %d keyframes, %d factors (%s)", len(start.keyframes), graph.graph.size(),
                      ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
-        order = chronological(graph, start.fix_keyframe, builder.segment)
+        order = chronological(graph, start.fix_keyframe, builder.segment, builder.chains, chars)
         result = graph.solve(max_iterations=cfg.solver.max_iterations,
                              relative_tolerance=cfg.solver.relative_tolerance, label=label, ordering=order)
         return graph, result, Covariances(result, ordering=order)
@@ -302,10 +548,23 @@ def solve(data: FlightData, start: Start, cfg) -> FlightSolution:
             held["time_offset"] = (f"not observable in this flight (sigma {s[0]:.3g} s above "
                                    f"{gcfg.time_offset.max_sigma_s:g} s: too little speed and acceleration); held at "
                                    "its prior")
+    for c in builder.constants.values():
+        if c.estimate != "auto" or not any(free.sensors[c.name]):
+            continue
+        s = cov.sigma(c.key(0))
+        unit, scale = ("deg", np.degrees(1.0)) if c.rotation else (("s", 1.0) if c.name.endswith("time_offset")
+                                                                   else ("m", 1.0))
+        weak = s > c.max_sigma if c.per_axis else np.full(c.dim, s.max() > c.max_sigma)
+        if weak.any():
+            what = (", ".join("xyz"[i] for i in np.flatnonzero(weak)) + " not observable" if c.per_axis and not weak.all()
+                    else "not observable")
+            held[c.name] = (f"{what} in this flight (sigma {np.array2string(s * scale, precision=3)} {unit}, above "
+                            f"{c.max_sigma * scale:g} {unit}); held at the prior")
+            free.sensors[c.name] = tuple(bool(x) for x in ~weak)
     if held:
         for name, why in held.items():
-            log.warning("calibgraph: warning: gps.%s %s", name, why)
+            log.warning("calibgraph: warning: %s %s", name if "." in name else f"gps.{name}", why)
         free = Free(free.lever_arm and any(free.lever_axes), free.time_offset and "time_offset" not in held,
-                    free.lever_axes)
+                    free.lever_axes, free.sensors)
         graph, result, cov = solve_once(free, result.values, "flight graph, held")
-    return FlightSolution(graph, result, cov, free, start.keyframes, start.fix_keyframe, held)
+    return FlightSolution(graph, result, cov, free, start.keyframes, start.fix_keyframe, held, builder=builder)

@@ -3,14 +3,17 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, G, V, X
 
 from calibgraph.pipelines.stages.flight_data import FlightData, interp_rows
-from calibgraph.pipelines.stages.flight_graph import LEVER, ODOM_ROT, OFFSET, FlightSolution
+from calibgraph.pipelines.stages.flight_graph import (
+    BARO_BIAS, GROUND, LEVER, MAG_BIAS, ODOM_ROT, OFFSET, FlightSolution, sym,
+)
+from calibgraph.rotation import quat_to_matrix
 
 STATE_COLUMNS = ("t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,bax,bay,baz,bgx,bgy,bgz,gps_bn,gps_be,gps_bd").split(",")
 
@@ -24,10 +27,16 @@ class States:
     ba: np.ndarray
     bg: np.ndarray
     gps_bias: np.ndarray
-    sigma: np.ndarray  # (K, 19): the 1-sigma of each column after t
+    sigma: np.ndarray  # (K, 19 + extra): the 1-sigma of each column after t
+    extra: dict[str, np.ndarray] = field(default_factory=dict)  # aiding columns (baro_bias, bmx.., ground_z)
+
+    @property
+    def columns(self) -> list[str]:
+        return STATE_COLUMNS + list(self.extra)
 
     def table(self) -> np.ndarray:
-        return np.column_stack([self.t, self.p, self.v, self.q, self.ba, self.bg, self.gps_bias])
+        return np.column_stack([self.t, self.p, self.v, self.q, self.ba, self.bg, self.gps_bias]
+                               + [c[:, None] for c in self.extra.values()])
 
 
 def _quat_sigma(q: np.ndarray, cov_rot: np.ndarray) -> np.ndarray:
@@ -72,12 +81,26 @@ def states(sol: FlightSolution, data: FlightData, *, with_sigma: bool = True) ->
             sigma[:, 16:] = interp_rows(kt, data.gps_t, fix_sigma)
     else:
         sigma[:, 16:] = 0.0
-    return States(kt, p, v, q, ba, bg, gb, sigma)
+    extra, extra_sigma = {}, []
+    for char, names in ((BARO_BIAS, ["baro_bias"]), (MAG_BIAS, ["bmx", "bmy", "bmz"])):
+        c = chain(sol, char, with_sigma)
+        if c is not None:
+            for i, name in enumerate(names):
+                extra[name] = c[0][:, i]
+                extra_sigma.append(c[1][:, i])
+    if sol.builder is not None and (sol.builder.aid.range is not None or sol.builder.aid.laser is not None):
+        g = ground_track(sol)
+        if g is not None:
+            extra["ground_z"] = g[0]
+            extra_sigma.append(g[1])
+    if extra:
+        sigma = np.column_stack([sigma] + extra_sigma)
+    return States(kt, p, v, q, ba, bg, gb, sigma, extra)
 
 
 def write_states(out, st: States) -> None:
-    header = ",".join(STATE_COLUMNS)
-    fmt = ["%.6f"] + ["%.9g"] * 19
+    header = ",".join(st.columns)
+    fmt = ["%.6f"] + ["%.9g"] * (len(st.columns) - 1)
     np.savetxt(out / "states.csv", st.table(), delimiter=",", header=header, comments="", fmt=fmt)
     np.savetxt(out / "states_sigma.csv", np.column_stack([st.t, st.sigma]), delimiter=",", header=header,
                comments="", fmt=fmt)
@@ -221,4 +244,274 @@ def flight_section(sol: FlightSolution, data: FlightData, st: States, start, cfg
     ref = reference_comparison(st, data)
     if ref is not None:
         section["reference"] = ref
+    section.update(aiding_sections(sol, data, st))
+    section["dropped"].update({k: int(v) for k, v in sol.builder.aid.dropped.items()} if sol.builder else {})
     return section
+
+
+# -- aiding sensors ---------------------------------------------------------------------------------
+
+def constant(sol: FlightSolution, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An aiding sensor's constant: (value, 1-sigma, estimated per axis); a held one is its prior
+    with its prior sigma. Rotations: (matrix, sigma rad about its own axes, estimated)."""
+    c = sol.builder.constants[name]
+    axes = np.array(sol.free.sensors.get(name, (False,) * c.dim), bool)
+    values, cov = sol.result.values, sol.covariances
+    if not axes.any():
+        return c.prior.copy(), c.sigma.copy(), axes
+    value = values.atRot3(c.key(0)).matrix() if c.rotation else values.atVector(c.key(0))
+    return value, np.where(axes, cov.sigma(c.key(0)), c.sigma), axes
+
+
+def chain(sol: FlightSolution, char: str, with_sigma: bool = True) -> tuple[np.ndarray, np.ndarray] | None:
+    """A per-keyframe random-walk state (barometer bias, magnetometer bias, ground height) and its
+    1-sigma at every keyframe, or None when the graph has none."""
+    values = sol.result.values
+    if not values.exists(sym(char, 0)):
+        return None
+    n = len(sol.keyframes)
+    x = np.array([values.atVector(sym(char, k)) for k in range(n)])
+    s = np.array([sol.covariances.sigma(sym(char, k)) for k in range(n)]) if with_sigma else np.full_like(x, np.nan)
+    return x, s
+
+
+def batch_residuals(sol: FlightSolution, group: str, width: int = 1) -> dict:
+    """A batched group's unwhitened residuals, one row per sample (``width`` components), with the
+    sample times, in the order the factors hold them."""
+    key = f"{group}/samples"
+    if key not in sol.residuals:
+        raw, sig = [], []
+        for i in sol.graph.groups.get(group, ()):
+            f = sol.graph.graph.at(i)
+            noise = f.noiseModel()
+            base = noise.noise() if isinstance(noise, gtsam.noiseModel.Robust) else noise
+            raw.append(np.asarray(f.unwhitenedError(sol.result.values)).reshape(-1, width))
+            sig.append(np.asarray(base.sigmas()).reshape(-1, width))
+        t = sol.builder.sample_t.get(group, [])
+        sol.residuals[key] = ({"raw": np.vstack(raw), "sigma": np.vstack(sig), "t": np.concatenate(t)} if raw
+                              else {})
+    return sol.residuals[key]
+
+
+def _rms(x: np.ndarray, axis=None):
+    return np.sqrt(np.mean(np.square(x), axis=axis))
+
+
+def _inliers(res: dict, k: float = 3.0) -> np.ndarray:
+    return (np.abs(res["raw"] / res["sigma"]) <= k).all(axis=1)
+
+
+def _offset_entry(sol: FlightSolution, name: str) -> dict:
+    v, s, est = constant(sol, name)
+    out = {"time_offset_s": float(v[0]), "time_offset_sigma_s": float(s[0]), "time_offset_estimated": bool(est[0])}
+    if name in sol.held:
+        out["time_offset_note"] = sol.held[name]
+    return out
+
+
+def _lever_entry(sol: FlightSolution, name: str) -> dict:
+    v, s, est = constant(sol, name)
+    out = {"lever_arm": [float(x) for x in v], "lever_arm_sigma": [float(x) for x in s],
+           "lever_arm_estimated": [bool(x) for x in est]}
+    if name in sol.held:
+        out["lever_arm_note"] = sol.held[name]
+    return out
+
+
+def ground_track(sol: FlightSolution) -> tuple[np.ndarray, np.ndarray] | None:
+    """The ground plane's NED z at every keyframe (and its sigma), random walk or constant."""
+    walk = chain(sol, GROUND)
+    if walk is not None:
+        return walk[0][:, 0], walk[1][:, 0]
+    if "range.ground" in sol.builder.constants:
+        v, s, _ = constant(sol, "range.ground")
+        n = len(sol.keyframes)
+        return np.full(n, v[0]), np.full(n, s[0])
+    return None
+
+
+def height_sensor_entry(sol: FlightSolution, group: str, aid_data, extra: dict) -> dict:
+    res = batch_residuals(sol, group)
+    ok = _inliers(res)
+    g = ground_track(sol)
+    entry = {**_lever_entry(sol, f"{group}.lever_arm"),
+             "offset_m": float(g[0][0]), "offset_sigma_m": float(g[1][0]),
+             "offset_note": "the ground plane's NED z under the vehicle at the first keyframe (m, down from the "
+                            "origin); range.ground.model says whether it may change",
+             "ground_end_m": float(g[0][-1]),
+             **extra,
+             "residual_rms_m": float(_rms(res["raw"][ok])),
+             "outliers": int((~ok).sum()),
+             **_offset_entry(sol, f"{group}.time_offset"),
+             "stream": aid_data.stream}
+    return entry
+
+
+def aiding_sections(sol: FlightSolution, data: FlightData, st) -> dict:
+    """``flight.baro``, ``flight.range``, ``flight.laser``, ``flight.mag`` and what each told the graph."""
+    if sol.builder is None:
+        return {}
+    aid, cfg = sol.builder.aid, sol.builder.cfg
+    out: dict = {}
+    if aid.baro is not None:
+        b = chain(sol, BARO_BIAS)
+        res = batch_residuals(sol, "baro")
+        ok = _inliers(res)
+        out["baro"] = {
+            "bias_start_m": float(b[0][0, 0]), "bias_sigma_m": float(b[1][0, 0]),
+            "bias_end_m": float(b[0][-1, 0]), "bias_end_sigma_m": float(b[1][-1, 0]),
+            "bias_note": "barometer height = -p_z + bias: the bias is the barometer's height at the origin's level "
+                         "(its zero is the reference pressure's level), a random walk",
+            "residual_rms_m": float(_rms(res["raw"][ok])), "outliers": int((~ok).sum()),
+            "samples": int(len(aid.baro.t)), "dropped_spikes": int(aid.dropped.get("baro_spikes", 0)),
+            "dropped_invalid": int(aid.dropped.get("baro_invalid", 0)),
+            "sigma_m": float(aid.baro.sigma), "reference_pa": float(aid.baro.reference_pa),
+            "reference_temperature_k": float(aid.baro.t_ref_k),
+            **_offset_entry(sol, "baro.time_offset"), "stream": aid.baro.stream,
+        }
+    if aid.range is not None:
+        r = aid.range
+        out["range"] = height_sensor_entry(sol, "range", r, {
+            "valid": int(r.valid), "dropped": int(aid.dropped.get("range_out_of_range", 0)),
+            "boresight_body": [float(x) for x in r.direction]})
+    if aid.laser is not None:
+        sc = aid.laser
+        out["laser"] = height_sensor_entry(sol, "laser", sc, {
+            "model": cfg.laser.model, "valid": int(len(sc.t)), "beams_used": int(sc.beams_used),
+            "dropped": int(aid.dropped.get("laser_scans_unused", 0)),
+            "dropped_beams_no_return": int(aid.dropped.get("laser_no_return", 0)),
+            "dropped_beams_off_plane": int(aid.dropped.get("laser_off_plane", 0))})
+    if aid.mag is not None:
+        m = aid.mag
+        bias = chain(sol, MAG_BIAS)
+        field_v, field_s, _ = constant(sol, "mag.field")
+        R, R_s, R_est = constant(sol, "mag.rotation")
+        res = batch_residuals(sol, "mag", 3)
+        ok = _inliers(res)
+        entry = {
+            "b": [float(x) for x in bias[0][0]], "b_sigma": [float(x) for x in bias[1][0]],
+            "b_end": [float(x) for x in bias[0][-1]], "b_end_sigma": [float(x) for x in bias[1][-1]],
+            "field_ned": [float(x) for x in field_v], "field_sigma": [float(x) for x in field_s],
+            "field_prior": [float(x) for x in m.field_prior], "field_source": m.field_source,
+            "R_body_mag": [[float(x) for x in row] for row in R],
+            "R_body_mag_rpy_deg": [float(x) for x in np.degrees(gtsam.Rot3(R).rpy())],
+            "R_sigma_deg": [float(x) for x in np.degrees(R_s)], "R_estimated": bool(R_est.any()),
+            "residual_rms": [float(x) for x in _rms(res["raw"][ok], axis=0)], "outliers": int((~ok).sum()),
+            "samples": int(len(m.t)), "dropped_nan": int(aid.dropped.get("mag_nan", 0)),
+            "sigma": float(m.sigma), "units": m.units, "calibration": m.calibration,
+            **_offset_entry(sol, "mag.time_offset"), "stream": m.stream,
+        }
+        if "mag.rotation" in sol.held:
+            entry["R_note"] = sol.held["mag.rotation"]
+        out["mag"] = entry
+    agreement = range_vs_baro(sol, st)
+    if agreement:
+        out["height_agreement"] = agreement
+    shares = information_shares(sol)
+    if shares:
+        out["information"] = shares
+    return out
+
+
+def _range_height(sol: FlightSolution, st, group: str):
+    """Height above the ground from a range sensor's readings, corrected by the estimated lever
+    arm and the attitude: ``d (R u)_z + (R r)_z`` = ``z_g - p_z``; (t, h)."""
+    aid = sol.builder.aid
+    r = aid.range if group == "range" else aid.laser
+    if r is None:
+        return None
+    lever, _, _ = constant(sol, f"{group}.lever_arm")
+    offset = constant(sol, f"{group}.time_offset")[0][0]
+    if group == "range":
+        t, d, u = r.t, r.distance, np.tile(r.direction, (len(r.t), 1))
+    else:
+        t, d = r.t, r.mean
+        u = np.tile(r.R_s @ np.array([1.0, 0.0, 0.0]), (len(t), 1))
+    k = np.clip(np.searchsorted(st.t, t - offset), 0, len(st.t) - 1)
+    Rz = np.array([quat_to_matrix(q)[2] for q in st.q[k]])
+    return t - offset, d * np.einsum("ij,ij->i", Rz, u) + Rz @ lever
+
+
+def range_vs_baro(sol: FlightSolution, st) -> dict | None:
+    """The barometer (its bias removed) against the range finder's height above the ground: the
+    fitted line ``h_baro = a h_range + c`` and its residual."""
+    aid = sol.builder.aid
+    if aid.baro is None:
+        return None
+    out = {}
+    bias = chain(sol, BARO_BIAS)
+    offset = constant(sol, "baro.time_offset")[0][0]
+    tb = aid.baro.t - offset
+    hb = aid.baro.height - np.interp(tb, st.t, bias[0][:, 0])
+    for group in ("range", "laser"):
+        rh = _range_height(sol, st, group)
+        if rh is None:
+            continue
+        t, h = rh
+        inside = (t >= tb[0]) & (t <= tb[-1])
+        if inside.sum() < 10:
+            continue
+        x, y = h[inside], np.interp(t[inside], tb, hb)
+        A = np.column_stack([x, np.ones_like(x)])
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        resid = y - A @ coef
+        out[f"{group}_vs_baro"] = {
+            "slope": float(coef[0]), "offset_m": float(coef[1]), "residual_rms_m": float(_rms(resid)),
+            "samples": int(inside.sum()),
+            "relation": f"barometer height (bias removed) = slope * {group} height above the ground + offset_m",
+        }
+    return out or None
+
+
+def information_shares(sol: FlightSolution) -> dict | None:
+    """What each absolute sensor told the graph directly about the keyframes' height and yaw: the
+    sum over its factors of the whitened Jacobian's squared norm along world z (height) and about
+    world z (yaw), at the solution, as shares of the sensors' total. Direct information only: a
+    barometer with a wandering bias tells relative height more than absolute height, and the GPS's
+    yaw comes mostly through the IMU (accelerations and turns), not through its own Jacobian."""
+    values = sol.result.values
+    groups = [g for g in ("gps", "gps_velocity", "baro", "range", "laser", "mag", "odometry") if sol.graph.groups.get(g)]
+    if len(groups) < 2:
+        return None
+    pose_keys = {X(k): k for k in range(len(sol.keyframes))}
+    ups = {}
+    height, yaw = {}, {}
+    for g in groups:
+        hz = yw = 0.0
+        for i in sol.graph.groups[g]:
+            f = sol.graph.graph.at(i)
+            keys = list(f.keys())
+            pose = next((key for key in keys if key in pose_keys), None)
+            if pose is None:
+                continue
+            if pose not in ups:
+                ups[pose] = values.atPose3(pose).rotation().matrix()[2]  # R^T e_z: world z in the body
+            jf = f.linearize(values)
+            A = jf.jacobian()[0]
+            # the pose's columns: the factor's keys in order, each its variable's dimension
+            dims = [_dim(values, key) for key in jf.keys()]
+            start = sum(dims[:list(jf.keys()).index(pose)])
+            J = A[:, start:start + 6]
+            n = ups[pose]
+            hz += float(np.sum((J[:, 3:] @ n) ** 2))
+            yw += float(np.sum((J[:, :3] @ n) ** 2))
+        height[g], yaw[g] = hz, yw
+    th, ty = sum(height.values()) or 1.0, sum(yaw.values()) or 1.0
+    return {
+        "height_share": {g: round(v / th, 4) for g, v in height.items()},
+        "yaw_share": {g: round(v / ty, 4) for g, v in yaw.items()},
+        "note": "direct information (whitened J^T J at the solution) on the keyframes' height and yaw, summed over "
+                "the flight, as a share of the absolute sensors' total; the IMU's part (relative motion) is not counted",
+    }
+
+
+def _dim(values: gtsam.Values, key: int) -> int:
+    ch = chr(gtsam.Symbol(key).chr())
+    if ch == "X":
+        return 6
+    if ch == "B":
+        return 6
+    try:
+        return int(len(values.atVector(key)))
+    except Exception:  # a Rot3
+        return 3

@@ -1,0 +1,378 @@
+"""The flight's aiding sensors in the graph's frames: barometer heights, downward range-finder
+distances, 2D laser scans and magnetometer readings, cleaned, with what was dropped counted.
+
+- Barometer: pressure to height above the reference pressure ``P_ref`` (the mean of the first
+  still period) with the ISA troposphere, ``h = (T_ref / L) (1 - (P / P_ref)^(R L / (g M)))``,
+  ``L = 0.0065 K/m``, ``R = 8.31446 J/(mol K)``, ``M = 0.0289644 kg/mol``; ``T_ref`` the logged
+  temperature at the reference (``baro.temperature: auto``) or the ISA's 288.15 K. Pressure
+  spikes (a sample more than ``baro.spike_m`` from the median of the second around it) dropped.
+- Range finder: the readings within ``[range.min_m, range.max_m]``; its boresight in the body is
+  ``R_s e_z`` (``range.rpy_deg``), which must point down.
+- 2D laser: the beams within ``±laser.psi_max_deg`` of the scanner's x axis (``laser.rpy_deg``
+  turns the scanner into the body; the default points that axis down), at most
+  ``laser.max_beams`` of them evenly spread, beams with no return dropped, and beams more than
+  ``laser.off_plane_m`` from the scan's median height (an obstacle, not the ground) dropped.
+- Magnetometer: the bench calibration ``T K (raw - b)`` (``--prior mag=DIR/calibration.yaml``)
+  applied; NaN samples (drivers that publish NaN between updates) dropped with a count. The
+  Earth field from the World Magnetic Model (pygeomag's WMM) at the origin and the log's date.
+
+Each sensor's samples are grouped by their nearest keyframe: one batched factor per keyframe.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from calibgraph.dataset import Dataset, Stream
+from calibgraph.errors import InputError
+from calibgraph.pipelines.stages.flight_data import FLU_TO_FRD, FlightData
+from calibgraph.rotation import rpy_to_matrix
+
+log = logging.getLogger("calibgraph")
+
+ISA_L, ISA_R, ISA_M, ISA_T0 = 0.0065, 8.31446, 0.0289644, 288.15
+DOWN_LIMIT_DEG = 30.0  # a range finder's boresight further than this from the body's z axis is refused
+
+
+def isa_height(pressure: np.ndarray, reference_pa: float, gravity: float, t_ref_k: float = ISA_T0) -> np.ndarray:
+    """Height above the reference pressure's level, m (ISA troposphere, lapse rate L)."""
+    return (t_ref_k / ISA_L) * (1.0 - (np.asarray(pressure, float) / reference_pa) ** (ISA_R * ISA_L / (gravity * ISA_M)))
+
+
+@dataclass
+class Batches:
+    """Samples grouped by keyframe: ``keyframe[i]`` the index, ``rows[i]`` the sample indices."""
+
+    keyframe: np.ndarray
+    rows: list[np.ndarray]
+
+    @classmethod
+    def of(cls, t: np.ndarray, keyframes: np.ndarray) -> "Batches":
+        k = np.clip(np.searchsorted(keyframes, t), 1, len(keyframes) - 1)
+        k = np.where(np.abs(keyframes[k - 1] - t) <= np.abs(keyframes[k] - t), k - 1, k)
+        order = np.argsort(k, kind="stable")
+        ks, starts = np.unique(k[order], return_index=True)
+        return cls(ks, np.split(order, starts[1:]))
+
+
+@dataclass
+class BaroData:
+    t: np.ndarray
+    height: np.ndarray  # m up, above the reference pressure's level
+    sigma: float
+    reference_pa: float
+    t_ref_k: float
+    stream: str
+
+
+@dataclass
+class RangeData:
+    t: np.ndarray
+    distance: np.ndarray
+    direction: np.ndarray  # (3,) boresight in the body (FRD)
+    R_s: np.ndarray
+    stream: str
+    valid: int = 0
+
+
+@dataclass
+class ScanData:
+    t: np.ndarray
+    angles: list[np.ndarray]  # per scan, the beams kept
+    ranges: list[np.ndarray]
+    R_s: np.ndarray
+    mean: np.ndarray  # per scan: the lecture's (1/M) sum d_j cos psi_j over |psi| <= psi_max
+    stream: str
+    beams_used: int = 0
+
+
+@dataclass
+class MagData:
+    t: np.ndarray
+    m: np.ndarray  # (N, 3) calibrated, the magnetometer's frame (FRD)
+    sigma: float
+    units: str
+    field_prior: np.ndarray  # NED, the units of m
+    field_source: str
+    R_bm: np.ndarray  # start of the magnetometer-to-body rotation
+    calibration: str
+    stream: str
+
+
+@dataclass
+class Aiding:
+    baro: BaroData | None = None
+    range: RangeData | None = None
+    laser: ScanData | None = None
+    mag: MagData | None = None
+    dropped: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def _stream(dataset: Dataset, sensor: str, use) -> Stream | None:
+    if use is False:
+        return None
+    found = [s for s in dataset.streams if s.sensor == sensor and s.count]
+    if not found:
+        if use is True:
+            files = ", ".join(str(f.path) for f in dataset.inputs) or "the input"
+            raise InputError(files, f"{sensor}.use is true but the log has no {sensor} stream",
+                             hint=f"set {sensor}.use: auto")
+        return None
+    return dataset.best(sensor)[0]
+
+
+def _label(s: Stream) -> str:
+    return f"{s.sensor}[{s.instance}] {s.source}"
+
+
+def _span(t: np.ndarray, data: FlightData) -> np.ndarray:
+    return (t >= data.t[0]) & (t <= data.t[-1])
+
+
+def scatter_sigma(x: np.ndarray) -> float:
+    """Per-sample white-noise sigma from the sample-to-sample scatter: 1.4826 MAD(diff x) / sqrt 2."""
+    d = np.diff(np.asarray(x, float), axis=0).reshape(len(x) - 1, -1)
+    return float(np.median(1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)))
+
+
+def rolling_median(x: np.ndarray, half: int) -> np.ndarray:
+    pad = np.pad(x, half, mode="edge")
+    return np.median(np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1), axis=1)
+
+
+def prepare_baro(dataset: Dataset, data: FlightData, still, cfg, aid: Aiding) -> None:
+    s = _stream(dataset, "baro", cfg.use)
+    if s is None:
+        return
+    t, pa = s.t, s.values[:, 0].astype(float)
+    temp = s.values[:, 1].astype(float) if s.values.shape[1] > 1 else np.full(len(t), np.nan)
+    ok = np.isfinite(t) & np.isfinite(pa) & (pa > 1.0e4) & (pa < 1.2e5)
+    aid.dropped["baro_invalid"] = int((~ok).sum())
+    inside = ok & _span(t, data)
+    t, pa, temp = t[inside], pa[inside], temp[inside]
+    if len(t) < 10:
+        aid.notes.append(f"barometer: {len(t)} readings within the IMU's span: not used")
+        return
+    if still is not None:
+        ref = (t >= still.start) & (t <= still.end)
+    else:
+        ref = t <= t[0] + 1.0
+    if ref.sum() < 1:
+        ref = np.arange(len(t)) < 5
+    if cfg.reference_pa == "auto":
+        p_ref = float(np.mean(pa[ref]))
+        where = "the first still period" if still is not None else "the first second"
+        aid.notes.append(f"barometer reference pressure {p_ref:.1f} Pa, the mean of {where}")
+    else:
+        p_ref = float(cfg.reference_pa)
+    t_ref = ISA_T0
+    if cfg.temperature == "auto" and np.isfinite(temp[ref]).any():
+        t_ref = float(np.nanmean(temp[ref])) + 273.15
+        aid.notes.append(f"barometer heights with the logged temperature at the reference, {t_ref - 273.15:.1f} degC "
+                         "(a board reads warmer than the air: barometer.temperature: isa takes 15 degC)")
+    h = isa_height(pa, p_ref, data.gravity, t_ref)
+    rate = 1.0 / float(np.median(np.diff(t)))
+    med = rolling_median(h, max(int(round(0.5 * rate)), 2))
+    spike = np.abs(h - med) > cfg.spike_m
+    aid.dropped["baro_spikes"] = int(spike.sum())
+    t, h = t[~spike], h[~spike]
+    sigma = max(scatter_sigma(h), 0.01) if cfg.sigma_m == "auto" else float(cfg.sigma_m)
+    if cfg.sigma_m == "auto":
+        aid.notes.append(f"barometer sigma {sigma:.3f} m from the readings' scatter (baro.sigma_m: auto)")
+    aid.baro = BaroData(t, h, sigma, p_ref, t_ref, _label(s))
+
+
+def _boresight(rpy_deg, what: str, axis=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    R_s = rpy_to_matrix(np.radians(np.asarray(rpy_deg, float)))
+    u = R_s @ np.asarray(axis)
+    tilt = float(np.degrees(np.arccos(np.clip(u[2], -1.0, 1.0))))
+    if tilt > DOWN_LIMIT_DEG:
+        raise InputError(f"{what}.rpy_deg", f"{list(rpy_deg)} points the sensor {tilt:.0f} deg from straight down "
+                         f"(boresight {np.round(u, 3).tolist()} in the body): the height model needs a sensor looking "
+                         "down", hint=f"set {what}.rpy_deg to the mounting (roll, pitch, yaw of the sensor frame in "
+                         f"the body, deg), or {what}.use: false for a sensor that looks sideways")
+    return R_s, u
+
+
+def _sideways(s: Stream) -> str | None:
+    """The orientation a PX4 / MAVLink distance sensor reports when it is not downward (25)."""
+    text = f"{s.source} {s.conversion}"
+    import re
+
+    m = re.search(r"orientation[ =:]*(\d+)", text)
+    if m and int(m.group(1)) != 25:
+        return m.group(1)
+    return None
+
+
+def prepare_range(dataset: Dataset, data: FlightData, cfg, aid: Aiding) -> None:
+    s = _stream(dataset, "range", cfg.use)
+    if s is None:
+        return
+    side = _sideways(s)
+    if side is not None:
+        msg = (f"range finder {_label(s)} reports orientation {side}, not 25 (downward): not a height sensor")
+        if cfg.use is True:
+            raise InputError(s.path, msg, hint="set range.use: false, or pass a log with a downward range finder")
+        aid.notes.append(msg + "; not used")
+        return
+    R_s, u = _boresight(cfg.rpy_deg, "range")
+    t, d = s.t, s.values[:, 0].astype(float)
+    max_m = 40.0 if cfg.max_m == "auto" else float(cfg.max_m)
+    ok = np.isfinite(t) & np.isfinite(d)
+    bad = ~ok | (d < cfg.min_m) | (d > max_m)
+    aid.dropped["range_out_of_range"] = int(bad.sum())
+    keep = ~bad & _span(t, data)
+    if keep.sum() < 10:
+        aid.notes.append(f"range finder: {int(keep.sum())} valid readings: not used")
+        return
+    aid.range = RangeData(t[keep], d[keep], u, R_s, _label(s), valid=int(keep.sum()))
+
+
+def prepare_laser(dataset: Dataset, data: FlightData, cfg, aid: Aiding) -> None:
+    s = _stream(dataset, "scan", cfg.use)
+    if s is None:
+        return
+    R_s, _ = _boresight(cfg.rpy_deg, "laser", axis=(1.0, 0.0, 0.0))
+    keep_t, angles, ranges, means = [], [], [], []
+    psi_max = np.radians(cfg.psi_max_deg)
+    off, none = 0, 0
+    inside = _span(s.t, data)
+    for i in np.flatnonzero(inside):
+        row = s.values[i]
+        a0, da = float(row[0]), float(row[1])
+        r = row[2:].astype(float)
+        psi = a0 + da * np.arange(len(r))
+        near = np.abs(psi) <= psi_max + 1e-9
+        good = near & np.isfinite(r) & (r > 0)
+        none += int((near & ~good).sum())
+        if good.sum() < 3:
+            continue
+        h = r[good] * np.cos(psi[good])
+        flat = np.abs(h - np.median(h)) <= cfg.off_plane_m
+        off += int((~flat).sum())
+        if flat.sum() < 3:
+            continue
+        pa, ra = psi[good][flat], r[good][flat]
+        means.append(float(np.mean(ra * np.cos(pa))))
+        if len(pa) > cfg.max_beams:
+            pick = np.unique(np.round(np.linspace(0, len(pa) - 1, cfg.max_beams)).astype(int))
+            pa, ra = pa[pick], ra[pick]
+        keep_t.append(s.t[i])
+        angles.append(pa)
+        ranges.append(ra)
+    aid.dropped["laser_no_return"] = none
+    aid.dropped["laser_off_plane"] = off
+    aid.dropped["laser_scans_unused"] = int(inside.sum() - len(keep_t))
+    if len(keep_t) < 10:
+        aid.notes.append(f"2D laser: {len(keep_t)} usable scans: not used")
+        return
+    aid.laser = ScanData(np.asarray(keep_t), angles, ranges, R_s, np.asarray(means), _label(s),
+                         beams_used=int(sum(len(a) for a in angles)))
+
+
+@dataclass
+class MagCalibration:
+    TK: np.ndarray
+    b: np.ndarray
+    units: str
+    R_body_mag: np.ndarray | None
+    source: str
+
+    @classmethod
+    def load(cls, path: Path) -> "MagCalibration":
+        try:
+            doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+            sec = doc["magnetometer"]
+            T, K, b = (np.asarray(sec[k], float) for k in ("T", "K", "b"))
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+            raise InputError(path, f"not a magnetometer calibration ({exc})",
+                             hint="pass the calibration.yaml written by `calibgraph run magnetometer`") from None
+        if T.shape != (3, 3) or K.shape != (3,) or b.shape != (3,):
+            raise InputError(path, "magnetometer: T must be 3x3, K and b 3 numbers")
+        units = str(sec.get("units", {}).get("calibrated", "gauss")) if isinstance(sec.get("units"), dict) else "gauss"
+        R = np.asarray(sec["R_body_mag"], float) if "R_body_mag" in sec else None
+        return cls(T @ np.diag(K), b, units, R, str(path))
+
+
+def _year(dataset: Dataset, setting) -> tuple[float, str]:
+    if setting != "auto":
+        return float(setting), "mag.field.year"
+    unix = dataset.metadata.get("utc_start_unix")
+    if unix:
+        d = _dt.datetime.fromtimestamp(float(unix), tz=_dt.timezone.utc)
+        return d.year + (d.timetuple().tm_yday - 1) / 365.25, "the log's GPS time"
+    today = _dt.date.today()
+    return today.year + (today.timetuple().tm_yday - 1) / 365.25, "today's date (the log gives none: mag.field.year)"
+
+
+def wmm_field(lat: float, lon: float, h_m: float, year: float) -> np.ndarray:
+    """The World Magnetic Model's field at a place and time, NED gauss (pygeomag)."""
+    from pygeomag import GeoMag
+
+    year = min(max(year, 2025.0), 2029.99)  # pygeomag's WMM2025 span; outside it the nearest end
+    r = GeoMag().calculate(glat=lat, glon=lon, alt=h_m / 1000.0, time=year)
+    return np.array([r.x, r.y, r.z]) * 1e-5  # nT -> gauss
+
+
+def prepare_mag(dataset: Dataset, data: FlightData, cfg, prior: Path | None, aid: Aiding) -> None:
+    s = _stream(dataset, "mag", cfg.use)
+    if s is None:
+        return
+    t, m = s.t, s.values[:, :3].astype(float)
+    ok = np.isfinite(t) & np.isfinite(m).all(axis=1)
+    aid.dropped["mag_nan"] = int((~ok).sum())
+    inside = ok & _span(t, data)
+    t, m = t[inside], m[inside]
+    if len(t) < 20:
+        aid.notes.append(f"magnetometer: {len(t)} finite readings within the IMU's span: not used")
+        return
+    if data.body_frame == "FLU":
+        m = m @ FLU_TO_FRD
+    units, R_bm, source = s.units, np.eye(3), "none (readings as logged; mag.* in their units)"
+    if prior is not None:
+        cal = MagCalibration.load(prior)
+        m = (m - cal.b) @ cal.TK.T
+        units, source = cal.units, cal.source
+        if cal.R_body_mag is not None:
+            R_bm = cal.R_body_mag
+    elif s.units == "counts":
+        raise InputError(s.path, "the magnetometer is in raw counts",
+                         hint="pass its bench calibration with --prior mag=DIR/calibration.yaml, or mag.use: false")
+    sigma = max(scatter_sigma(m), 1e-4) if cfg.sigma == "auto" else float(cfg.sigma)
+    norm = float(np.median(np.linalg.norm(m, axis=1)))
+    o = data.origin
+    if cfg.field.source == "wmm":
+        year, where = _year(dataset, cfg.field.year)
+        f = wmm_field(o.lat_deg, o.lon_deg, o.h_m, year)
+        if units.strip().startswith("1"):
+            f = f / np.linalg.norm(f)
+        aid.notes.append(f"magnetometer: Earth field from WMM2025 at the origin, {year:.2f} ({where}): "
+                         f"{np.array2string(f, precision=4)} NED {units}")
+        if not 0.5 < norm / np.linalg.norm(f) < 2.0:
+            aid.notes.append(f"magnetometer: its median norm {norm:.3g} {units} is far from the WMM's "
+                             f"{np.linalg.norm(f):.3g}: the field is estimated with a loose prior")
+            f, where = f * norm / np.linalg.norm(f), "WMM direction, the readings' norm"
+        field_source = f"WMM2025 {year:.2f} ({where})"
+    else:
+        f, field_source = np.array([norm, 0.0, 0.0]), "estimated (no model)"
+    aid.mag = MagData(t, m, sigma, units, f, field_source, R_bm, source, _label(s))
+
+
+def prepare(dataset: Dataset, data: FlightData, still, cfg, mag_prior: Path | None) -> Aiding:
+    aid = Aiding()
+    prepare_baro(dataset, data, still, cfg.baro, aid)
+    prepare_range(dataset, data, cfg.range, aid)
+    prepare_laser(dataset, data, cfg.laser, aid)
+    prepare_mag(dataset, data, cfg.mag, mag_prior, aid)
+    for what, n in aid.dropped.items():
+        if n:
+            log.info("aiding sensors: dropped %d (%s)", n, what.replace("_", " "))
+    return aid
