@@ -16,6 +16,7 @@ from calibgraph.factors.magnetometer_flight import MagnetometerFlightFactor, Rot
 from calibgraph.factors.range_finder import RangeFinderFactor
 
 X, V, B, D, L, Z, M, H, A = 1, 2, 3, 4, 5, 6, 7, 8, 9  # pose, velocity, bias, δt, lever arm, ground, field, hard iron, R_bm
+C = 10  # motor interference per ampere
 G = 9.80665
 DOWN = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # scanner x -> body z, scanner y -> body y
 
@@ -154,6 +155,43 @@ def test_magnetometer_flight_jacobians_match_numerical(seed):
                                     RotSlot.of(None, values.atRot3(A).matrix()), Slot.of(D, 0), tau0, m, omega,
                                     gtsam.noiseModel.Unit.Create(3 * len(tau0))).gtsam_factor()
     _check_jacobians(held, values, (X, D))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_magnetometer_flight_motor_jacobians_match_numerical(seed):
+    """The motor term ``c I_i``: d/dc = I_i 1 after the 17 columns, which stay where they were."""
+    rng = np.random.default_rng(35 + seed)
+    values = _values(rng)
+    values.insert(C, rng.normal(size=3) * 1e-3)
+    omega, _, tau0 = _carry(rng)
+    m = rng.normal(size=(len(tau0), 3)) * 0.5
+    current = rng.uniform(2.0, 40.0, size=len(tau0))
+    noise = gtsam.noiseModel.Unit.Create(3 * len(tau0))
+    args = (X, Slot.of(M, 0), Slot.of(H, 0), RotSlot.of(A), Slot.of(D, 0), tau0, m, omega, noise)
+    factor = MagnetometerFlightFactor(*args, motor=Slot.of(C, 0), current=current)
+    out, plain = factor.evaluate(values), MagnetometerFlightFactor(*args).evaluate(values)
+    assert out.shape == (3 * len(tau0), 20) and plain.shape == (3 * len(tau0), 17)
+    np.testing.assert_allclose(out[:, 1:17], plain[:, 1:17], atol=0)
+    np.testing.assert_allclose(out[:, 0] - plain[:, 0], np.outer(current, values.atVector(C)).ravel(), atol=1e-15)
+    np.testing.assert_allclose(out[:, 17:20], np.kron(current[:, None], np.eye(3)), atol=0)
+    _check_jacobians(factor.gtsam_factor(), values, (X, M, H, A, D, C))
+    held = MagnetometerFlightFactor(X, Slot.of(None, [0.2, 0, 0.4]), Slot.of(None, np.zeros(3)), RotSlot.of(A),
+                                    Slot.of(None, 0.0), tau0, m, omega, noise, motor=Slot.of(C, 0), current=current)
+    _check_jacobians(held.gtsam_factor(), values, (X, A, C))
+    fixed_c = MagnetometerFlightFactor(*args, motor=Slot.of(None, [1e-3, 0, 0]), current=current).gtsam_factor()
+    _check_jacobians(fixed_c, values, (X, M, H, A, D))
+
+
+def test_magnetometer_flight_motor_needs_both_parts():
+    tau0, m = np.zeros(2), np.zeros((2, 3))
+    args = (X, Slot.of(M, 0), Slot.of(H, 0), RotSlot.of(None), Slot.of(None, 0.0), tau0, m, np.zeros(3),
+            gtsam.noiseModel.Unit.Create(6))
+    with pytest.raises(ValueError, match="both"):
+        MagnetometerFlightFactor(*args, motor=Slot.of(None, np.zeros(3)))
+    with pytest.raises(ValueError, match="both"):
+        MagnetometerFlightFactor(*args, current=np.ones(2))
+    with pytest.raises(ValueError, match="3 entries for 2 samples"):
+        MagnetometerFlightFactor(*args, motor=Slot.of(None, np.zeros(3)), current=np.ones(3))
 
 
 # --- the barometer -----------------------------------------------------------------------------
@@ -402,6 +440,48 @@ def test_magnetometer_flight_against_a_rotating_body():
     assert np.linalg.norm(miss, axis=1).min() > 0.5 * w * np.linalg.norm(m_e) * lag * 0.3
 
 
+def test_magnetometer_flight_motor_current_against_a_rotating_body():
+    """The same turning body, its battery current swinging between about 4 and 36 A, the motor
+    field ``c I`` added in the magnetometer's axes. Zero error at the truth; a wrong ``c'`` misses
+    by exactly ``(c' - c) I_i`` at sample i (the model is linear in c); ignoring the term misses by
+    ``-c I_i``. ArduPilot's correction with ``COMPASS_MOT = -1000 R_bm c`` (mGauss/A), added to
+    its rotated field in milligauss, leaves the interference-free field."""
+    rng = np.random.default_rng(71)
+    axis, w = rng.normal(size=3), 0.9
+    R0 = rodrigues(rng.normal(size=3), 1.1)
+    m_e, hard, lag = np.array([0.19, 0.02, 0.47]), np.array([-0.03, 0.04, 0.01]), 0.02
+    c = np.array([0.8e-3, -1.5e-3, 2.4e-3])  # gauss per ampere: 2.9 mG/A, 0.1 G at 36 A
+    R_bm = rodrigues(rng.normal(size=3), 0.6)
+    t_k = 5.0
+    stamps = t_k + np.linspace(-0.2, 0.2, 11)
+    current = 20.0 + 16.0 * np.sin(7.0 * (stamps - t_k) + 0.4)  # amperes, at each sample
+    R_at = lambda t: R0 @ rodrigues(axis, w * t)  # noqa: E731
+    clean = np.array([R_bm.T @ R_at(t - lag).T @ m_e + hard for t in stamps])
+    m = clean + current[:, None] * c
+    values = gtsam.Values()
+    values.insert(X, gtsam.Pose3(gtsam.Rot3(R_at(t_k)), rng.normal(size=3)))
+    values.insert(D, np.array([lag]))
+    values.insert(A, gtsam.Rot3(R_bm))
+    values.insert(C, c)
+    omega = w * axis / np.linalg.norm(axis)
+    factor = MagnetometerFlightFactor(X, Slot.of(None, m_e), Slot.of(None, hard), RotSlot.of(A), Slot.of(D, 0),
+                                      stamps - t_k, m, omega, gtsam.noiseModel.Unit.Create(3 * len(stamps)),
+                                      motor=Slot.of(C, 0), current=current).gtsam_factor()
+    assert np.abs(factor.unwhitenedError(values)).max() < 1e-12
+    wrong = c + np.array([1e-3, 0.5e-3, -2e-3])
+    values.update(C, wrong)
+    miss = factor.unwhitenedError(values).reshape(-1, 3)
+    np.testing.assert_allclose(miss, current[:, None] * (wrong - c), atol=1e-12)
+    assert np.linalg.norm(miss, axis=1).min() > 3.0 * np.linalg.norm(wrong - c)  # I_i > 3 A throughout
+    plain = MagnetometerFlightFactor(X, Slot.of(None, m_e), Slot.of(None, hard), RotSlot.of(A), Slot.of(D, 0),
+                                     stamps - t_k, m, omega, gtsam.noiseModel.Unit.Create(3 * len(stamps)))
+    np.testing.assert_allclose(plain.gtsam_factor().unwhitenedError(values).reshape(-1, 3), -current[:, None] * c,
+                               atol=1e-12)
+    compass_mot = -1000.0 * R_bm @ c  # mGauss/A, body frame
+    ardupilot_field = 1000.0 * m @ R_bm.T + current[:, None] * compass_mot  # correct_field: mag += mot * I
+    np.testing.assert_allclose(ardupilot_field, 1000.0 * clean @ R_bm.T, atol=1e-9)
+
+
 # --- the registry and configs ------------------------------------------------------------------
 
 def test_registered_and_built_from_config():
@@ -436,3 +516,9 @@ def test_registered_and_built_from_config():
     assert list(mag.gtsam_factor().keys()) == [X, M, A]
     np.testing.assert_allclose(mag.noise.sigmas(), np.tile([0.01, 0.01, 0.02], 6))
     assert mag.evaluate(values).shape == (18, 17)
+    values.insert(C, np.array([1e-3, 0.0, -1e-3]))
+    motor = get_factor("magnetometer_flight").from_config(
+        {"pose": pv["pose"], "motor": bind(C, np.zeros(3))},
+        {"m": rng.normal(size=(6, 3)), "tau0": tau0, "sigma": 0.01, "current": np.linspace(5, 30, 6)})
+    assert list(motor.gtsam_factor().keys()) == [X, C]
+    np.testing.assert_allclose(motor.evaluate(values)[:, 17:20], np.kron(np.linspace(5, 30, 6)[:, None], np.eye(3)))

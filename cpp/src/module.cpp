@@ -2,7 +2,9 @@
 // checks their shapes, so a wrong call raises ValueError instead of reading out of bounds.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/optional.h>
 
+#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -206,19 +208,28 @@ NB_MODULE(_core, mod) {
 
   mod.def(
       "mag_field",
-      [](Array2 T, Array1 m_e, Array1 b, Array2 R_bm, double delta, Array1 omega, Array1 tau0, Array2 m) {
+      [](Array2 T, Array1 m_e, Array1 b, Array2 R_bm, double delta, Array1 omega, Array1 tau0, Array2 m,
+         std::optional<Array1> c, std::optional<Array1> current) {
         require(T.shape(0) == 4 && T.shape(1) == 4, "T must have shape (4, 4)");
         require(R_bm.shape(0) == 3 && R_bm.shape(1) == 3, "R_bm must have shape (3, 3)");
         require(m_e.shape(0) == 3 && b.shape(0) == 3 && omega.shape(0) == 3, "m_e, b and omega must have 3 entries");
         const std::size_t n = tau0.shape(0);
         require(m.shape(0) == n && m.shape(1) == 3, "m must have shape (n, 3) with n = len(tau0)");
-        Out2 out = new_out2(3 * n, 17);
+        // the motor term: a current of n entries (none or empty: no term) with c of 3
+        const bool motor = current.has_value() && current->shape(0) > 0;
+        if (motor) {
+          require(current->shape(0) == n, "current must have n = len(tau0) entries (or none)");
+          require(c.has_value() && c->shape(0) == 3, "c must have 3 entries when current is given");
+        }
+        Out2 out = new_out2(3 * n, motor ? 20 : 17);
         calibgraph::mag_field(T.data(), m_e.data(), b.data(), R_bm.data(), delta, omega.data(), tau0.data(), m.data(),
-                              n, out.data());
+                              n, out.data(), motor ? c->data() : nullptr, motor ? current->data() : nullptr);
         return out;
       },
-      "T"_a, "m_e"_a, "b"_a, "R_bm"_a, "delta"_a, "omega"_a, "tau0"_a, "m"_a,
-      "In-flight magnetometer errors (3n, 17), sample-major rows: [e | d/dpose(6) | d/dm_e | d/db | d/dR_bm | d/ddelta].");
+      "T"_a, "m_e"_a, "b"_a, "R_bm"_a, "delta"_a, "omega"_a, "tau0"_a, "m"_a, "c"_a = nb::none(),
+      "current"_a = nb::none(),
+      "In-flight magnetometer errors (3n, 17), sample-major rows: [e | d/dpose(6) | d/dm_e | d/db | d/dR_bm | "
+      "d/ddelta]; with current (n,) and c (3): the motor term c I_i in e and (3n, 20), d/dc last.");
 
   mod.def(
       "recover_covariances",
