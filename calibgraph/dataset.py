@@ -19,7 +19,7 @@ from calibgraph.errors import InputError
 
 # Every sensor a reader gives (docs/inspect.md has their columns and units).
 SENSORS = ("accel", "gyro", "mag", "baro", "range", "gps", "gps_vel", "position", "reference", "odometry", "gnss_raw",
-           "attitude", "image", "camera_info")
+           "attitude", "current", "image", "camera_info")
 _SELECTOR = re.compile(r"^(?P<prefix>.*?)(?:\[(?P<instance>\d+)\])?$", re.DOTALL)
 
 

@@ -35,6 +35,8 @@ vehicle_local_position reference  ``x, y, z`` (m) and ``vx, vy, vz`` (m/s): the 
                                   with ``xy_global``) is in the stream's ``conversion`` and in
                                   ``dataset.metadata["reference_origin"]``; samples relative to
                                   another origin are dropped, with a note
+battery_status         current    ``current_a`` (A, the battery's current draw); -1 (unknown: no
+                                  current sensor) dropped, with a count
 =====================  =========  ==============================================================
 
 Columns: baro is (pressure Pa, temperature degC) or pressure alone; gps is (lat deg, lon deg,
@@ -48,6 +50,13 @@ topic whose ``timestamp_sample`` is mostly 0 (unset, as PX4 v1.14's GPS drivers 
 sensor_combined's ``timestamp`` plus the sensor's ``*_timestamp_relative`` field. Samples whose time does not
 increase, or with a NaN/infinite value, are dropped and noted. The log's parameters (with the
 vehicle's own calibration, CAL_*) go to ``dataset.metadata["parameters"]``.
+
+The log's date: ``dataset.metadata["utc_start_unix"]`` (UTC, seconds since 1970) is the
+``time_utc_usec`` (µs) of the first ``vehicle_gps_position`` (else ``sensor_gps``) sample that has
+one (after 2000-01-01; receivers give the time before their first fix). It is the UTC of that
+sample, whose time on the log's clock is ``metadata["utc_start_boot_s"]`` (s), not of the log's
+first timestamp (earlier by the difference, seconds to minutes: nothing to the date);
+``metadata["utc_start_source"]`` names the topic. Absent when no receiver gave the time.
 """
 
 from __future__ import annotations
@@ -69,7 +78,7 @@ MAGIC = b"ULog\x01\x12\x35"
 TOPICS = (
     "sensor_combined", "sensor_accel", "sensor_gyro", "sensor_mag", "vehicle_magnetometer",
     "sensor_baro", "vehicle_air_data", "distance_sensor", "vehicle_gps_position", "sensor_gps",
-    "vehicle_attitude", "vehicle_local_position",
+    "vehicle_attitude", "vehicle_local_position", "battery_status",
 )
 _RELATIVE_INVALID = 0x7FFFFFFF  # sensor_combined: *_timestamp_relative when that sensor has no data
 _HINT = "pass the .ulg the vehicle wrote to its SD card (log/<date>/<time>.ulg), complete"
@@ -285,6 +294,43 @@ def _attitude(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator
                "quaternion q[0..3] (w, x, y, z) -> roll, pitch, yaw (ZYX Euler)", note=note)
 
 
+_CURRENT_UNKNOWN = -1.0  # battery_status.current_a when the battery has no current sensor
+
+
+def _current(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
+    """battery_status: the battery's current draw ``current_a`` (A), its -1 (unknown) dropped."""
+    if "current_a" not in data:
+        return
+    field, t, note = _sample_time(data)
+    values = _columns(data, ["current_a"])
+    unknown = values[:, 0] == _CURRENT_UNKNOWN
+    if unknown.all():
+        return  # no current sensor at all: no stream
+    if unknown.any():
+        note = "; ".join(filter(None, [note, f"dropped {int(unknown.sum())} of {len(t)} samples with current_a -1 "
+                                       "(unknown)"]))
+    yield RawStream("current", instance, t[~unknown], values[~unknown], "A", f"{name}.current_a@{field}",
+                    note=note)
+
+
+_UTC_MIN_US = 946_684_800_000_000  # 2000-01-01 in µs: earlier time_utc_usec is not a real date
+
+
+def utc_start(data_list) -> tuple[float, float, str] | None:
+    """(UTC unix s, boot s, topic) of the first GPS sample with ``time_utc_usec`` set: the
+    lowest ``multi_id`` of ``vehicle_gps_position``, else of ``sensor_gps``; None when none has it."""
+    for topic in ("vehicle_gps_position", "sensor_gps"):
+        for d in sorted((d for d in data_list if d.name == topic), key=lambda d: d.multi_id):
+            if "time_utc_usec" not in d.data or "timestamp" not in d.data:
+                continue
+            utc = np.asarray(d.data["time_utc_usec"]).astype(np.int64)
+            ok = utc > _UTC_MIN_US
+            if ok.any():
+                i = int(np.argmax(ok))
+                return float(utc[i]) * 1e-6, float(d.data["timestamp"][i]) * 1e-6, f"{topic}[{d.multi_id}]"
+    return None
+
+
 def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
     if name == "sensor_combined":
         yield from _combined(name, instance, data)
@@ -309,6 +355,8 @@ def _candidates(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterat
         yield from _attitude(name, instance, data)
     elif name == "vehicle_local_position":
         yield from _reference(name, instance, data)
+    elif name == "battery_status":
+        yield from _current(name, instance, data)
 
 
 class _GuardedFile:
@@ -400,7 +448,7 @@ def read_ulog(path: Path) -> Dataset:
             if stream is not None:
                 streams.append(stream)
     sensors = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 5, "gps_vel": 6, "attitude": 7,
-               "reference": 8}
+               "reference": 8, "current": 9}
     streams.sort(key=lambda s: (sensors.get(s.sensor, 99), s.instance))  # stable: topic order kept
 
     if ulog.file_corruption:
@@ -430,6 +478,9 @@ def read_ulog(path: Path) -> Dataset:
     where = origin(local.data) if local is not None else None
     if where is not None:
         meta["reference_origin"] = where
+    utc = utc_start(ulog.data_list)
+    if utc is not None:
+        meta["utc_start_unix"], meta["utc_start_boot_s"], meta["utc_start_source"] = utc[0], utc[1], f"{utc[2]}.time_utc_usec"
     return dataset
 
 

@@ -139,11 +139,44 @@ def test_flight_range_and_gps(flight) -> None:
     assert flight.metadata["dropped"] == 0 and flight.notes == []
 
 
+def test_flight_battery_current_and_utc_date(flight) -> None:
+    """battery_status.current_a (A) as the ``current`` stream; vehicle_gps_position's first
+    time_utc_usec as the log's date: 2019-05-13."""
+    import datetime as dt
+
+    cur = flight.get("current")
+    ref = _pyulog(FLIGHT, "battery_status")
+    assert cur.source == "battery_status.current_a@timestamp" and cur.units == "A" and cur.values.shape == (73, 1)
+    np.testing.assert_array_equal(cur.t, ref["timestamp"].astype(np.int64) * 1e-6)
+    np.testing.assert_array_equal(cur.values[:, 0], ref["current_a"].astype(np.float64))
+    assert 26.0 < cur.values.min() and cur.values.max() < 74.0  # a multicopter in the air draws tens of amperes
+    gps = _pyulog(FLIGHT, "vehicle_gps_position")
+    assert flight.metadata["utc_start_unix"] == int(gps["time_utc_usec"][0]) * 1e-6
+    assert flight.metadata["utc_start_boot_s"] == int(gps["timestamp"][0]) * 1e-6
+    assert flight.metadata["utc_start_source"] == "vehicle_gps_position[0].time_utc_usec"
+    start = dt.datetime.fromtimestamp(flight.metadata["utc_start_unix"], tz=dt.timezone.utc)
+    assert start.date() == dt.date(2019, 5, 13) and (start.hour, start.minute) == (14, 9)
+
+
+def test_fmuv5_battery_current_and_utc_date(fmuv5) -> None:
+    import datetime as dt
+
+    cur = fmuv5.get("current")
+    assert cur.count == 46 and cur.values[0, 0] == 0.0 and cur.values.max() == pytest.approx(12.1888, abs=1e-4)
+    start = dt.datetime.fromtimestamp(fmuv5.metadata["utc_start_unix"], tz=dt.timezone.utc)
+    assert start.date() == dt.date(2023, 10, 31)
+    assert fmuv5.metadata["utc_start_source"] == "vehicle_gps_position[0].time_utc_usec"
+
+
+def test_sample_without_gps_has_no_date(sample) -> None:
+    assert "utc_start_unix" not in sample.metadata
+
+
 def test_read_input_dispatches_and_filters() -> None:
     ds = read_input(FLIGHT)
     assert ds.inputs[0].format == "ulog"
     assert {s.sensor for s in ds.streams} == {"accel", "gyro", "mag", "baro", "range", "gps", "gps_vel", "attitude",
-                                              "reference"}
+                                              "reference", "current"}
 
 
 def test_sniff(tmp_path: Path) -> None:
@@ -216,6 +249,33 @@ def test_newer_px4_gps_fields_and_fix() -> None:
     assert raw.source == "sensor_gps@timestamp_sample" and raw.conversion == "none"
     np.testing.assert_array_equal(raw.values, [[47.2, 8.2, 401.0], [47.3, 8.3, 402.0]])  # no fix dropped
     np.testing.assert_array_equal(raw.t_us, [399_950, 599_950])
+
+
+def test_battery_current_unknown_dropped() -> None:
+    """current_a -1: the battery monitor has no current sensor; such samples are dropped, counted;
+    a topic that never knows its current gives no stream."""
+    data = _topic(timestamp=np.arange(1, 6, dtype=np.uint64) * 100_000,
+                  current_a=np.array([-1.0, 12.5, -1.0, 30.25, -0.5], np.float32))
+    (raw,) = _candidates("battery_status", 1, data)
+    assert raw.sensor == "current" and raw.instance == 1 and raw.units == "A"
+    np.testing.assert_array_equal(raw.values[:, 0], [12.5, 30.25, -0.5])  # a negative current (charging) is kept
+    np.testing.assert_array_equal(raw.t_us, [200_000, 400_000, 500_000])
+    assert "dropped 2 of 5 samples with current_a -1 (unknown)" in raw.note
+    assert list(_candidates("battery_status", 0, _topic(timestamp=np.arange(1, 3, dtype=np.uint64),
+                                                        current_a=np.full(2, -1.0, np.float32)))) == []
+
+
+def test_utc_start_skips_unset_times() -> None:
+    from types import SimpleNamespace
+
+    from calibgraph.readers.ulog import utc_start
+
+    gps = SimpleNamespace(name="sensor_gps", multi_id=0, data=_topic(
+        timestamp=np.array([10, 20, 30], np.uint64) * 1_000_000,
+        time_utc_usec=np.array([0, 1_700_000_000_250_000, 1_700_000_010_250_000], np.uint64)))
+    assert utc_start([gps]) == (1_700_000_000.25, 20.0, "sensor_gps[0]")
+    gps.data["time_utc_usec"][:] = 0
+    assert utc_start([gps]) is None
 
 
 def test_baro_in_pascal_is_kept() -> None:
