@@ -18,8 +18,8 @@ import numpy as np
 from calibgraph.errors import InputError
 
 # Every sensor a reader gives (docs/inspect.md has their columns and units).
-SENSORS = ("accel", "gyro", "mag", "baro", "range", "gps", "gps_vel", "position", "reference", "odometry", "gnss_raw",
-           "attitude", "current", "image", "camera_info")
+SENSORS = ("accel", "gyro", "mag", "baro", "range", "scan", "gps", "gps_vel", "position", "reference", "odometry",
+           "gnss_raw", "attitude", "current", "image", "camera_info")
 _SELECTOR = re.compile(r"^(?P<prefix>.*?)(?:\[(?P<instance>\d+)\])?$", re.DOTALL)
 
 

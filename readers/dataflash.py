@@ -29,7 +29,10 @@ GPS        gps        Lat, Lng (deg), Alt (m above MSL); samples with Status < 2
                       with Status < 3 (no 3D fix) dropped
 RFND       range      Dist (m); stored as uint16 hundredths (format ``C``) in current firmware,
                       integer cm in some older ones (FMTU units, else cm assumed for integers);
-                      old logs' Dist1/Dist2 become instances 0 and 1
+                      readings whose Stat is not 4 (Good: 2/3 out of range low/high, 0/1 no
+                      sensor or data; Dist then 0) dropped with a count; Orient (25 = PITCH_270,
+                      down) in the conversion as ``orientation 25``; old logs' Dist1/Dist2
+                      become instances 0 and 1
 ATT        attitude   Roll, Pitch, Yaw: deg -> rad
 XKF1,      reference  PN, PE, PD (m), VN, VE, VD (m/s): the EKF's own track (EKF3; NKF1: EKF2), NED
 NKF1                  from the EKF origin; instance: the core ``C``. The origin (first ORGN of Type 0:
@@ -449,14 +452,36 @@ def _origin(data: Any, fmt: _Format | None, units: _Units) -> tuple[float, float
     return float(lat), float(lng), float(alt)
 
 
+# AP_RangeFinder's RangeFinder::Status, as RFND.Stat logs it; 25 = ROTATION_PITCH_270 in RFND.Orient.
+_RANGE_STATUS = {0: "NotConnected", 1: "NoData", 2: "OutOfRangeLow", 3: "OutOfRangeHigh"}
+_RANGE_GOOD = 4
+_ORIENTATIONS = {0: "NONE: forward", 24: "PITCH_90: upward", 25: "PITCH_270: downward"}
+
+
 def _range(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
     time_field, t = _time(rec, fmt)
     out = []
     if "Dist" in fmt.columns:
         dist, factor = _column(rec, fmt, "Dist", units, int_default=1e-2)
+        status = rec["Stat"].astype(np.int64) if "Stat" in fmt.columns else None
+        orient = rec["Orient"].astype(np.int64) if "Orient" in fmt.columns else None
         for instance, rows in _instances(rec, fmt):
+            parts = [] if factor == 1.0 else [f"Dist × {factor:g} -> m"]
+            note = ""
+            if status is not None:
+                good = status[rows] == _RANGE_GOOD
+                if not good.all():
+                    counts = Counter(int(x) for x in status[rows][~good])
+                    why = ", ".join(f"{n} {_RANGE_STATUS.get(k, f'Stat {k}')}" for k, n in sorted(counts.items()))
+                    note = (f"dropped {int((~good).sum())} of {int(rows.sum())} readings whose Stat is not 4 (Good): "
+                            f"{why} (out of range or no reading)")
+                rows = rows & (status == _RANGE_GOOD)
+                parts.append("readings with Stat != 4 (Good) dropped")
+            if orient is not None and rows.any():
+                seen = ", ".join(f"{int(v)} ({_ORIENTATIONS.get(int(v), 'ROTATION')})" for v in np.unique(orient[rows]))
+                parts.append(f"orientation {seen} (RFND.Orient)")
             out.append(RawStream("range", instance, t[rows], dist[rows, None], "m", f"{fmt.name}@{time_field}",
-                            "none" if factor == 1.0 else f"Dist × {factor:g} -> m"))
+                                 "; ".join(parts) or "none", note=note))
     for instance, name in ((0, "Dist1"), (1, "Dist2")):  # old logs: two range finders in one message
         if name in fmt.columns:
             dist, factor = _column(rec, fmt, name, units, int_default=1e-2)

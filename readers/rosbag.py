@@ -16,13 +16,19 @@ sensor_msgs/Imu           accel, gyro      m/s^2, rad/s linear_acceleration, ang
                                                         orientation_covariance[0] is -1 dropped; left
                                                         out when every orientation is the message
                                                         default (0, 0, 0, 1 or all zero: not filled in)
-sensor_msgs/MagneticField mag              gauss        magnetic_field, tesla × 1e4
+sensor_msgs/MagneticField mag              gauss        magnetic_field, tesla × 1e4; NaN samples (drivers
+                                                        publishing NaN between updates) are kept as NaN
 sensor_msgs/FluidPressure baro             Pa           fluid_pressure
 sensor_msgs/Range         range            m            range; samples outside [min_range, max_range]
-                                                        or not finite (REP 117: ±inf) are dropped
-sensor_msgs/LaserScan     range            m            mean of the finite beams within [range_min,
-                                                        range_max], the laser height; a scan with no
-                                                        such beam is dropped
+                                                        or not finite (REP 117: ±inf) are dropped, with
+                                                        a count; min_range, max_range in ``source``
+sensor_msgs/LaserScan     scan             rad, rad, m  (N, 2 + M): angle_min, angle_increment, then
+                                                        the M ranges (beam j at angle_min + j
+                                                        angle_increment), NaN where not finite (REP
+                                                        117: +inf no return, -inf too close) or
+                                                        outside [range_min, range_max]; a scan with no
+                                                        valid beam is dropped, with a count; scans of
+                                                        fewer beams are padded with NaN
 sensor_msgs/NavSatFix     gps              deg, deg, m  latitude, longitude, altitude (above the WGS 84
                           (+ m, m)                      ellipsoid, not MSL), then horizontal and
                                                         vertical accuracy (m, 1-sigma) from the
@@ -119,10 +125,22 @@ def _range(msg: Any) -> tuple[float, ...] | str:
 
 def _scan(msg: Any) -> tuple[float, ...] | str:
     r = np.asarray(msg.ranges, dtype=np.float64)
-    valid = r[np.isfinite(r) & (r >= msg.range_min) & (r <= msg.range_max)]
-    if not len(valid):
-        return "no beam within [range_min, range_max]"
-    return (float(valid.mean()),)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(r) & (r >= msg.range_min) & (r <= msg.range_max)
+    if not valid.any():
+        return "no beam within [range_min, range_max]: no return, or every beam out of range"
+    r[~valid] = np.nan
+    return (float(msg.angle_min), float(msg.angle_increment), *r.tolist())
+
+
+def _range_meta(msg: Any) -> str:
+    return f"min_range {float(msg.min_range):.6g} m, max_range {float(msg.max_range):.6g} m"
+
+
+def _scan_meta(msg: Any) -> str:
+    return (f"{len(msg.ranges)} beams, angle_min {float(msg.angle_min):.6g} rad, angle_increment "
+            f"{float(msg.angle_increment):.6g} rad, range_min {float(msg.range_min):.6g} m, range_max "
+            f"{float(msg.range_max):.6g} m")
 
 
 def _gps(msg: Any) -> tuple[float, ...] | str:
@@ -183,8 +201,9 @@ _KINDS: dict[str, _Kind] = {
                                        lambda m: (float(m.fluid_pressure),)),
     "sensor_msgs/Range": _Kind("range", ("range",), ("m",), ("none",), "range", _range),
     "sensor_msgs/LaserScan": _Kind(
-        "range", ("range",), ("m",), ("mean of the finite beams within [range_min, range_max] (laser height)",),
-        "ranges", _scan),
+        "scan", ("scan",), ("rad, rad, m",), ("angle_min, angle_increment (rad), then the ranges (m); NaN where not "
+                                             "finite or outside [range_min, range_max]",),
+        "angle_min, angle_increment, ranges", _scan),
     "sensor_msgs/NavSatFix": _Kind("gps", ("gps",), ("deg, deg, m",), ("altitude above the WGS 84 ellipsoid, not MSL",),
                                    "latitude, longitude, altitude (WGS 84 ellipsoid)", _gps),
     "geometry_msgs/TwistStamped": _Kind(
@@ -301,6 +320,10 @@ class _Topic:
             self.meta = _image_meta(msg) if self.kind.group == "image" else ""
             if self.kind.group == "odometry":
                 self.meta = f"child frame '{msg.child_frame_id}'"
+            elif self.kind.group == "range":
+                self.meta = _range_meta(msg)
+            elif self.kind.group == "scan":
+                self.meta = _scan_meta(msg)
         row = (float(index),) if self.kind.extract is None else self.kind.extract(msg)
         if isinstance(row, str):
             self.dropped[row] += 1
@@ -316,9 +339,11 @@ def _seconds(ns: np.ndarray) -> np.ndarray:
     return (ns // 1_000_000_000).astype(np.float64) + (ns % 1_000_000_000).astype(np.float64) * 1e-9
 
 
-def _rows_array(rows: list[tuple[float, ...]]) -> np.ndarray:
+def _rows_array(rows: list[tuple[float, ...]], fill: float = 0.0) -> np.ndarray:
     width = max(len(r) for r in rows)
-    out = np.zeros((len(rows), width), dtype=np.float64)  # CameraInfo: distortion zero-padded
+    if all(len(r) == width for r in rows):
+        return np.array(rows, dtype=np.float64)
+    out = np.full((len(rows), width), fill, dtype=np.float64)  # CameraInfo: distortion zero-padded
     for i, r in enumerate(rows):
         out[i, : len(r)] = r
     return out
@@ -338,7 +363,7 @@ def _topic_streams(path: Path, topic: _Topic, instance: int, time: str, notes: l
                      "its times are the bag's receive times")
     ns = stamps if use_header else np.asarray(topic.recv_ns, dtype=np.int64)
     clock = "header.stamp" if use_header else "receive time"
-    values = _rows_array(topic.rows)
+    values = _rows_array(topic.rows, np.nan if topic.kind.group == "scan" else 0.0)  # scans: NaN, no beam
     order = np.argsort(ns, kind="stable")
     if np.any(np.diff(order) != 1):
         notes.append(f"{where}: {int(np.sum(order != np.arange(len(order))))} messages out of order by {clock}; sorted")

@@ -12,10 +12,17 @@ Messages (MAVLink common.xml) and what they become, one stream per message type,
 sending system/component:
 
 - HIGHRES_IMU, RAW_IMU (instance: ``id``), SCALED_IMU/2/3 (instances 0/1/2): accel, gyro, mag;
+  HIGHRES_IMU's ``fields_updated`` (bits 0-2 acc, 3-5 gyro, 6-8 mag) is honoured where a sender
+  fills it in (some message has it non-zero): a sensor takes only the messages that flag it, and a
+  sensor no message flags is left out, with a note (so an IMU without a magnetometer gives no
+  stream of zeros, and a magnetometer sent in HIGHRES_IMU messages of its own is read as mag);
 - SCALED_PRESSURE/2/3 (instances 0/1/2): baro (pressure Pa, temperature degC) from ``press_abs``
   (hPa × 100) and ``temperature`` (cdegC × 0.01);
 - DISTANCE_SENSOR (instance: ``id``): range (m) from ``current_distance`` (cm × 0.01); readings of
-  UINT16_MAX (unknown) are dropped;
+  UINT16_MAX (unknown) and, where ``max_distance`` is set, readings outside [``min_distance``,
+  ``max_distance``] (out of range: ArduPilot and PX4 send max_distance + 1) are dropped, with a
+  count; ``orientation`` (MAV_SENSOR_ORIENTATION, 25 = PITCH_270: downward) and the bounds are in
+  the stream's ``conversion``;
 - GPS_RAW_INT, GPS2_RAW (instances 0/1): gps (lat deg, lon deg, alt m above MSL) from ``lat``,
   ``lon`` (1e-7 deg) and ``alt`` (mm), then the horizontal and vertical accuracy (m, 1-sigma) from
   the MAVLink 2 extension fields ``h_acc``, ``v_acc`` (mm; 0 = not known, NaN) where any sample
@@ -121,6 +128,9 @@ class _Other:
     # The raw ``fields`` (N, k) -> values, units, conversion, instead of ``scales`` (NaN: not known).
     post: Callable[[np.ndarray], tuple[np.ndarray, str, str]] | None = None
     required: int | None = None  # leading columns that must be finite (None: all)
+    # (min field, max field): samples whose first field lies outside are dropped (where max > 0)
+    bounds: tuple[str, str] | None = None
+    orientation_field: str | None = None  # MAV_SENSOR_ORIENTATION, named in the conversion
 
 
 _PRESSURE = _Other("baro", 0, "time_boot_ms", 1e-3, ("press_abs", "temperature"), (100.0, 0.01), "Pa, degC",
@@ -159,7 +169,8 @@ _OTHERS: dict[str, tuple[_Other, ...]] = {
     "SCALED_PRESSURE2": (replace(_PRESSURE, instance=1),),
     "SCALED_PRESSURE3": (replace(_PRESSURE, instance=2),),
     "DISTANCE_SENSOR": (_Other("range", None, "time_boot_ms", 1e-3, ("current_distance",), (0.01,), "m",
-                               "cm × 0.01 -> m", valid_field="current_distance", invalid_value=0xFFFF),),
+                               "cm × 0.01 -> m", valid_field="current_distance", invalid_value=0xFFFF,
+                               bounds=("min_distance", "max_distance"), orientation_field="orientation"),),
     "GPS_RAW_INT": (_GPS, _GPS_VEL),
     "GPS2_RAW": (replace(_GPS, instance=1), replace(_GPS_VEL, instance=1)),
     "GLOBAL_POSITION_INT": (_Other("position", 0, "time_boot_ms", 1e-3, ("lat", "lon", "alt"), (1e-7, 1e-7, 1e-3),
@@ -175,10 +186,21 @@ def _message_fields(name: str) -> tuple[str, ...]:
     """The fields kept of a message: those of all its streams and their validity fields."""
     out: list[str] = []
     for kind in _OTHERS[name]:
-        for f in (*kind.fields, *((kind.valid_field,) if kind.valid_field else ())):
+        for f in (*kind.fields, *((kind.valid_field,) if kind.valid_field else ()), *(kind.bounds or ()),
+                  *((kind.orientation_field,) if kind.orientation_field else ())):
             if f not in out:
                 out.append(f)
     return tuple(out)
+
+
+# MAV_SENSOR_ORIENTATION values a range finder is mounted at (common.xml), for the conversion text.
+_ORIENTATIONS = {0: "NONE: forward", 2: "YAW_90: right", 4: "YAW_180: backward", 6: "YAW_270: left",
+                 24: "PITCH_90: upward", 25: "PITCH_270: downward", 100: "CUSTOM"}
+
+
+def _orientation_text(values: np.ndarray) -> str:
+    seen = [int(v) for v in np.unique(values)]
+    return ", ".join(f"{v} ({_ORIENTATIONS.get(v, 'MAV_SENSOR_ORIENTATION')})" for v in seen)
 
 
 @lru_cache(maxsize=1)
@@ -217,6 +239,7 @@ class _Scan:
     rows: dict[_Key, array] = field(default_factory=dict)
     other_times: dict[_Key, array] = field(default_factory=dict)  # the _OTHERS messages
     other_rows: dict[_Key, array] = field(default_factory=dict)
+    updated: dict[_Key, array] = field(default_factory=dict)  # HIGHRES_IMU fields_updated per message
     last_seq: dict[tuple[int, int], int] = field(default_factory=dict)  # (sysid, compid) -> sequence
     lost: Counter[tuple[int, int]] = field(default_factory=Counter)  # packets missing from each sender
     found: Counter[str] = field(default_factory=Counter)  # message name -> valid records
@@ -372,6 +395,8 @@ def _add_imu(scan: _Scan, msg: Any) -> None:
         scan.times[key], scan.rows[key] = array("d"), array("d")
     scan.times[key].append(getattr(msg, kind.time_field) * kind.time_scale)
     scan.rows[key].extend([getattr(msg, f) for f in _FIELDS])
+    if name == "HIGHRES_IMU":
+        scan.updated.setdefault(key, array("q")).append(int(msg.fields_updated))
 
 
 def _increasing(t: np.ndarray) -> np.ndarray:
@@ -401,11 +426,26 @@ def _streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
     for key, source in _sources(scan.times, _KINDS):
         name, instance = key[0], key[1]
         kind = _KINDS[name]
-        t = np.asarray(scan.times[key], dtype=np.float64)
-        rows = np.asarray(scan.rows[key], dtype=np.float64).reshape(len(t), 9)
-        keep = _increasing(t)
-        dropped = int(len(t) - keep.sum())
+        t_all = np.asarray(scan.times[key], dtype=np.float64)
+        rows_all = np.asarray(scan.rows[key], dtype=np.float64).reshape(len(t_all), 9)
+        flags = np.asarray(scan.updated[key], dtype=np.int64) if key in scan.updated else None
+        if flags is not None and not flags.any():
+            flags = None  # the sender leaves fields_updated at 0: every message carries every sensor
         for i, sensor in enumerate(_SENSORS):
+            t, rows = t_all, rows_all
+            label = f"{path}: {sensor}[{instance}] from {source}"
+            if flags is not None:
+                flagged = (flags & (0b111 << (3 * i))) != 0
+                fields = ", ".join(_FIELDS[3 * i : 3 * i + 3])
+                if not flagged.any():
+                    notes.append(f"{label}: left out: no message's fields_updated flags {fields} (not sent)")
+                    continue
+                if not flagged.all():
+                    notes.append(f"{label}: used the {int(flagged.sum())} of {len(flagged)} messages whose "
+                                 f"fields_updated flags {fields} (the others do not update it)")
+                    t, rows = t[flagged], rows[flagged]
+            keep = _increasing(t)
+            dropped = int(len(t) - keep.sum())
             values = rows[keep, 3 * i : 3 * i + 3]
             if kind.scales[i] != 1.0:
                 values = values * kind.scales[i]
@@ -414,7 +454,7 @@ def _streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
             )
             if dropped:
                 notes.append(
-                    f"{path}: {sensor}[{instance}] from {source}: dropped {dropped} of {len(t)} samples whose "
+                    f"{label}: dropped {dropped} of {len(t)} samples whose "
                     f"{kind.time_field} did not increase (duplicates, or the clock went back, e.g. a reboot)"
                 )
     return streams
@@ -441,6 +481,14 @@ def _other_streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
                         what = f"with {kind.valid_field} unknown"
                     notes.append(f"{path}: {label}: dropped {int((~valid).sum())} samples {what}")
                 t, rows = t[valid], rows[valid]
+            if kind.bounds is not None and len(t):
+                value = rows[:, columns.index(kind.fields[0])]
+                lo, hi = (rows[:, columns.index(f)] for f in kind.bounds)
+                outside = (hi > 0) & ((value < lo) | (value > hi))
+                if outside.any():
+                    notes.append(f"{path}: {label}: dropped {int(outside.sum())} of {len(t)} samples outside "
+                                 f"[{kind.bounds[0]}, {kind.bounds[1]}] (out of range)")
+                    t, rows = t[~outside], rows[~outside]
             if not len(t):
                 continue
             raw = rows[:, [columns.index(f) for f in kind.fields]]
@@ -448,6 +496,12 @@ def _other_streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
                 values, units, conversion = kind.post(raw)
             else:
                 values, units, conversion = raw * np.asarray(kind.scales), kind.units, kind.conversion
+            if kind.bounds is not None:
+                lo, hi = (rows[:, columns.index(f)] * kind.scales[0] for f in kind.bounds)
+                conversion += (f"; {kind.bounds[0]} {float(np.min(lo)):g} m, {kind.bounds[1]} {float(np.max(hi)):g} m "
+                               "(readings outside dropped)")
+            if kind.orientation_field is not None:
+                conversion += f"; orientation {_orientation_text(rows[:, columns.index(kind.orientation_field)])}"
             checked = values if kind.required is None else values[:, : kind.required]
             keep = _increasing(t) & np.isfinite(checked).all(axis=1)
             if not keep.any():

@@ -19,7 +19,10 @@ vehicle_magnetometer   mag        ``magnetometer_ga[0..2]`` (gauss)
 sensor_baro            baro       ``pressure`` (Pa; hPa in PX4 before about v1.13, recognised by its
                                   magnitude and × 100), ``temperature`` (degC)
 vehicle_air_data       baro       ``baro_pressure_pa`` (Pa), ``baro_temp_celcius`` (degC)
-distance_sensor        range      ``current_distance`` (m)
+distance_sensor        range      ``current_distance`` (m); readings outside [``min_distance``,
+                                  ``max_distance``] (out of range) dropped, with a count; the
+                                  ``orientation`` (25 = ROTATION_DOWNWARD_FACING) and the bounds in
+                                  the stream's conversion
 vehicle_gps_position,  gps        ``lat, lon`` (int32, 1e-7 deg) and ``alt`` (int32, mm above MSL) in
 sensor_gps                        older logs; ``latitude_deg, longitude_deg`` (deg) and
                                   ``altitude_msl_m`` (m above MSL) in newer; then ``eph``, ``epv``
@@ -195,10 +198,34 @@ def _baro(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[Raw
                     note=note)
 
 
+# PX4 distance_sensor.orientation (ROTATION_*): where the range finder looks.
+_ORIENTATIONS = {0: "FORWARD", 2: "RIGHT", 4: "BACKWARD", 6: "LEFT", 24: "UPWARD", 25: "DOWNWARD"}
+
+
 def _range(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
-    if "current_distance" in data:
-        field, t, note = _sample_time(data)
-        yield RawStream("range", instance, t, _columns(data, ["current_distance"]), "m", f"{name}@{field}", note=note)
+    """current_distance (m); where the topic gives max_distance (> 0), readings outside [min_distance,
+    max_distance] (out of range) are dropped with a count; the orientation is named in the conversion."""
+    if "current_distance" not in data:
+        return
+    field, t, note = _sample_time(data)
+    values = _columns(data, ["current_distance"])
+    parts = []
+    if "min_distance" in data and "max_distance" in data:
+        lo, hi = (np.asarray(data[k], dtype=np.float64) for k in ("min_distance", "max_distance"))
+        with np.errstate(invalid="ignore"):
+            outside = (hi > 0) & ((values[:, 0] < lo) | (values[:, 0] > hi))
+        if outside.any():
+            note = "; ".join(filter(None, [note, f"dropped {int(outside.sum())} of {len(t)} readings outside "
+                                           "[min_distance, max_distance] (out of range)"]))
+            t, values = t[~outside], values[~outside]
+            lo, hi = lo[~outside], hi[~outside]
+        if len(hi) and (hi > 0).any():
+            parts.append(f"min_distance {float(np.min(lo)):g} m, max_distance {float(np.max(hi)):g} m (readings "
+                         "outside dropped)")
+    if "orientation" in data and len(data["orientation"]):
+        seen = np.unique(np.asarray(data["orientation"]).astype(np.int64))
+        parts.append("orientation " + ", ".join(f"{int(v)} ({_ORIENTATIONS.get(int(v), 'ROTATION')})" for v in seen))
+    yield RawStream("range", instance, t, values, "m", f"{name}@{field}", "; ".join(parts) or "none", note=note)
 
 
 def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:

@@ -213,6 +213,20 @@ def test_old_formats_without_units(tmp_path: Path) -> None:
     np.testing.assert_allclose(ds.get("baro").values[0], [100000.0, 25.37])
 
 
+def test_range_readings_not_good_are_dropped_with_a_count(tmp_path: Path) -> None:
+    """RFND Stat: 4 Good kept; 2 OutOfRangeLow, 3 OutOfRangeHigh (Dist 0) dropped, counted by status."""
+    stats = [4, 4, 3, 4, 2, 4, 3, 4]
+    msgs = [("RFND", (1000 * (i + 1), 0, 0.0 if st != 4 else 5.0 + i / 100, st, 25)) for i, st in enumerate(stats)]
+    path = tmp_path / "oor.bin"
+    write_dataflash(path, msgs)
+    ds = read_dataflash(path)
+    rng = ds.get("range")
+    np.testing.assert_allclose(rng.values[:, 0], [5.0, 5.01, 5.03, 5.05, 5.07])
+    assert any("range[0]" in n and "dropped 3 of 8 readings whose Stat is not 4 (Good): 1 OutOfRangeLow, "
+               "2 OutOfRangeHigh" in n for n in ds.notes)
+    assert "orientation 25 (PITCH_270: downward) (RFND.Orient)" in rng.conversion
+
+
 def test_fmtu_multiplier_is_used(tmp_path: Path) -> None:
     """A range finder stored as an integer with FMTU multiplier 'C' (1e-3, i.e. mm): FMTU wins."""
     formats = dict(DATAFLASH_FORMATS)

@@ -43,8 +43,10 @@ def case_tlog_without_magnetometer(tmp: Path, hand):
 
     t = np.arange(600) / 50.0
     path = tmp / "imu_only.tlog"
-    imu_tlog(path, t, np.tile([0.0, 0.0, -9.81], (600, 1)), np.zeros((600, 3)))  # HIGHRES_IMU, mag fields 0
-    return ["imu_only.tlog"], [path], "imu_only.tlog", [r"every magnetometer sample is 0", r"not logged"], []
+    # HIGHRES_IMU whose fields_updated flags accel and gyro only: the reader gives no mag stream (not zeros)
+    imu_tlog(path, t, np.tile([0.0, 0.0, -9.81], (600, 1)), np.zeros((600, 3)))
+    return ["imu_only.tlog"], [path], "imu_only.tlog", [r"no mag data", r"found: accel\[0\] from HIGHRES_IMU",
+                                                         r"--input mag="], []
 
 
 def case_all_zero_field(tmp: Path, hand):

@@ -226,8 +226,8 @@ def test_streams_and_instances(bag) -> None:
         ("gyro", 1, "/imu_gyro_only"),  # accel covariance[0] = -1: no accel stream
         ("accel", 2, "/imu_unstamped"), ("gyro", 2, "/imu_unstamped"),
         ("mag", 0, "/mag"),
-        ("range", 0, "/scan"),
-        ("range", 1, "/sonar"),
+        ("scan", 0, "/scan"),
+        ("range", 0, "/sonar"),
     ]
     assert all(s.path == path for s in ds.streams)
     assert {i.format for i in ds.inputs} == {"rosbag"} and all(len(i.sha256) == 64 for i in ds.inputs)
@@ -265,18 +265,24 @@ def test_mag_baro_range_gps(bag) -> None:
     np.testing.assert_array_equal(baro.values[:, 0], BARO)
     np.testing.assert_array_equal(baro.t, seconds(BARO_T))
     assert baro.units == "Pa" and baro.rate_hz == pytest.approx(20.0, rel=1e-4)
-    sonar = ds.get("range", 1)
+    sonar = ds.get("range", 0)
     np.testing.assert_array_equal(sonar.values[:, 0], RANGE[RANGE_OK].astype(np.float32))  # Range.range is float32
     np.testing.assert_array_equal(sonar.t, seconds(RANGE_T[RANGE_OK]))
     assert "/sonar: dropped 3 of 10 messages" in "\n".join(ds.notes)
-    scan = ds.get("range", 0)
+    assert "min_range 0.2 m, max_range 4 m" in sonar.source
+    scan = ds.get("scan", 0)
     expected = []
     for r in SCANS:
         r = np.asarray(r, dtype=np.float32).astype(float)
         ok = np.isfinite(r) & (r >= 0.5) & (r <= 10.0)
-        expected.append(r[ok].mean() if ok.any() else np.nan)
-    np.testing.assert_array_equal(scan.values[:, 0], expected[:2] + expected[3:])  # scan 2 has no valid beam
-    assert "mean of the finite beams" in scan.conversion and scan.units == "m"
+        expected.append(np.where(ok, r, np.nan) if ok.any() else None)
+    kept = [e for e in expected if e is not None]  # scan 2 has no valid beam: dropped
+    assert scan.count == 3 and scan.values.shape == (3, 2 + 5) and scan.units == "rad, rad, m"
+    np.testing.assert_array_equal(scan.values[:, :2], np.tile([-0.5, 0.25], (3, 1)))  # angle_min, angle_increment
+    np.testing.assert_array_equal(scan.values[:, 2:], np.array(kept))
+    np.testing.assert_array_equal(scan.t, seconds(SCAN_T[[0, 1, 3]]))
+    assert "/scan: dropped 1 of 4 messages (no beam within [range_min, range_max]" in "\n".join(ds.notes)
+    assert "5 beams" in scan.source and "NaN where not finite" in scan.conversion
     gps = ds.get("gps")
     ok = np.array(FIX_STATUS) >= 0
     lat = 45.0 + np.arange(6) * 1e-6

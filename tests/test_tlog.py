@@ -36,17 +36,47 @@ def highres(tmp_path: Path) -> tuple[Path, np.ndarray, np.ndarray, np.ndarray]:
 def test_highres_round_trip(highres) -> None:
     path, t, accel, gyro = highres
     ds = read_tlog(path)
-    assert [(s.sensor, s.instance) for s in ds.streams] == [("accel", 0), ("gyro", 0), ("mag", 0)]
+    # fields_updated flags accel and gyro only: no stream of zeros for a magnetometer that was not sent
+    assert [(s.sensor, s.instance) for s in ds.streams] == [("accel", 0), ("gyro", 0)]
     a, g = ds.get("accel"), ds.get("gyro")
     assert a.count == g.count == N
     np.testing.assert_array_equal(a.values, accel.astype(np.float32).astype(np.float64))
     np.testing.assert_array_equal(g.values, gyro.astype(np.float32).astype(np.float64))
     np.testing.assert_array_equal(a.t, np.rint(t * 1e6).astype(np.int64) * 1e-6)
     assert a.rate_hz == pytest.approx(RATE, rel=1e-6)
-    assert (a.units, g.units, ds.get("mag").units) == ("m/s^2", "rad/s", "gauss")
+    assert (a.units, g.units) == ("m/s^2", "rad/s")
     assert a.source == "HIGHRES_IMU" and a.conversion == "none" and a.path == path
     assert ds.inputs[0].format == "tlog" and len(ds.inputs[0].sha256) == 64
-    assert ds.notes == []
+    assert ds.notes == [f"{path}: mag[0] from HIGHRES_IMU: left out: no message's fields_updated flags xmag, ymag, "
+                        "zmag (not sent)"]
+
+
+def test_highres_fields_updated_splits_one_message_into_its_sensors(tmp_path: Path) -> None:
+    """A magnetometer sent in HIGHRES_IMU messages of its own (fields_updated: mag only, accel and gyro 0)
+    between the IMU's (accel and gyro only): each sensor takes the messages that flag it, even at the
+    same time_usec; a sender that leaves fields_updated at 0 everywhere keeps every sensor."""
+    mav = new_mav()
+    records = []
+    for i in range(100):
+        records.append((1.7e9 + i * 0.01, mav.highres_imu_encode(i * 10_000, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03,
+                                                                 0, 0, 0, 0, 0, 0, 0, 0b111111)))
+        if i % 4 == 0:
+            records.append((1.7e9 + i * 0.01, mav.highres_imu_encode(i * 10_000, 0, 0, 0, 0, 0, 0, 0.2, 0.01,
+                                                                     float("nan") if i == 8 else 0.4, 0, 0, 0, 0,
+                                                                     0b111000000)))
+    path = tmp_path / "split.tlog"
+    write_tlog(path, records, mav=mav)
+    ds = read_tlog(path)
+    acc, mag = ds.get("accel"), ds.get("mag")
+    assert acc.count == 100 and np.all(acc.values[:, 2] == np.float32(-9.8))
+    assert mag.count == 25 and mag.rate_hz == pytest.approx(25.0)
+    np.testing.assert_allclose(mag.t, np.arange(0, 100, 4) * 0.01, rtol=0, atol=1e-12)
+    assert np.isnan(mag.values[2, 2]) and np.isfinite(np.delete(mag.values, 2, axis=0)).all()  # NaN kept
+    assert any("mag[0]" in n and "25 of 125 messages" in n for n in ds.notes)
+    zero = tmp_path / "zero.tlog"
+    write_tlog(zero, [(1.7e9 + i * 0.01, new_mav().highres_imu_encode(i * 10_000, 0, 0, -9.8, 0, 0, 0, 0.2, 0, 0.4,
+                                                                        0, 0, 0, 0, 0)) for i in range(50)])
+    assert [s.count for s in read_tlog(zero).streams] == [50, 50, 50]
 
 
 def test_highres_instance_and_mag(tmp_path: Path) -> None:
@@ -119,7 +149,7 @@ def test_two_systems_kept_apart(tmp_path: Path) -> None:
     np.testing.assert_allclose(
         by_source["HIGHRES_IMU[sys 2 comp 1]"].values - by_source["HIGHRES_IMU[sys 1 comp 1]"].values, 1.0, atol=1e-5
     )
-    assert ds.notes == []  # same times in two streams are not duplicates
+    assert not any("did not increase" in n for n in ds.notes)  # same times in two streams are not duplicates
 
 
 def test_no_imu_message(tmp_path: Path) -> None:

@@ -52,6 +52,24 @@ def test_distance_sensor_per_id(tmp_path: Path) -> None:
     assert any("range[0]" in n and "dropped 1 samples with current_distance unknown" in n for n in ds.notes)
 
 
+def test_distance_sensor_out_of_range_dropped_with_a_count(tmp_path: Path) -> None:
+    """Out-of-range readings (max_distance + 1, below min_distance) are dropped and counted; a sender
+    leaving max_distance 0 (not filled in) keeps every reading; the orientation is in the conversion."""
+    def make(mav, i, t):
+        cm = 4001 if i % 10 == 3 else (3 if i % 10 == 7 else 300 + i)
+        return [mav.distance_sensor_encode(t, 5, 4000, cm, 0, 0, 25, 0),
+                mav.distance_sensor_encode(t, 0, 0, 1234, 0, 1, 0, 0)]
+
+    ds = read_tlog(_log(tmp_path / "oor.tlog", make))
+    down, unbounded = ds.get("range", 0), ds.get("range", 1)
+    assert down.count == 40 and unbounded.count == 50
+    assert np.all((down.values >= 0.05) & (down.values <= 40.0))
+    assert any("range[0]" in n and "dropped 10 of 50 samples outside [min_distance, max_distance] (out of range)" in n
+               for n in ds.notes)
+    assert "orientation 25 (PITCH_270: downward)" in down.conversion and "max_distance 40 m" in down.conversion
+    assert "orientation 0 (NONE: forward)" in unbounded.conversion
+
+
 def test_gps_raw_and_gps2(tmp_path: Path) -> None:
     lat, lon = -353632621, 1491652374
 

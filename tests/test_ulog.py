@@ -251,6 +251,18 @@ def test_newer_px4_gps_fields_and_fix() -> None:
     np.testing.assert_array_equal(raw.t_us, [399_950, 599_950])
 
 
+def test_distance_sensor_out_of_range_dropped_and_orientation_named() -> None:
+    data = _topic(timestamp=np.arange(1, 7, dtype=np.uint64) * 50_000,
+                  current_distance=np.array([0.5, 25.01, 3.0, 0.04, 12.0, 24.99], np.float32),
+                  min_distance=np.full(6, 0.05, np.float32), max_distance=np.full(6, 25.0, np.float32),
+                  orientation=np.full(6, 25, np.uint8))
+    (raw,) = _candidates("distance_sensor", 0, data)
+    np.testing.assert_allclose(raw.values[:, 0], np.float32([0.5, 3.0, 12.0, 24.99]))
+    np.testing.assert_array_equal(raw.t_us, [50_000, 150_000, 250_000, 300_000])
+    assert "dropped 2 of 6 readings outside [min_distance, max_distance] (out of range)" in raw.note
+    assert "orientation 25 (DOWNWARD)" in raw.conversion and "max_distance 25 m" in raw.conversion
+
+
 def test_battery_current_unknown_dropped() -> None:
     """current_a -1: the battery monitor has no current sensor; such samples are dropped, counted;
     a topic that never knows its current gives no stream."""
