@@ -1,4 +1,5 @@
-"""A simulated multicopter flight with known truth: IMU and GPS (lever arm, latency, bias, outliers).
+"""A simulated multicopter flight with known truth: IMU and GPS (lever arm, latency, bias, outliers),
+barometer, downward range finder, 2D laser scanner and magnetometer.
 
 This is the reference the flight estimator is tested against, so its physics is written here on
 its own: nothing from the estimator (calibgraph.factors, graph, GTSAM preintegration) is used.
@@ -47,6 +48,43 @@ piecewise linear between 100 Hz knots), ``n`` white (sigma_h_m north and east ea
 down); a share ``outlier_fraction`` of fixes jumps by ``outlier_m`` in a uniformly random
 direction. Fixes go to WGS84 with pymap3d ``ned2geodetic`` about the origin: the altitude is the
 ellipsoidal height.
+
+The other sensors each have their own clock: ``rate_hz`` on a grid with a random phase (barometer and
+range finder stamps whole ms, as MAVLink's ``time_boot_ms`` carries them; laser and magnetometer
+whole µs), kept where the stamp t and the measured instant tau = t - dt (dt = the sensor's
+``time_offset_s``) lie in the flight. Each draws from its own random stream (SeedSequence children
+4-7, after the four above, so adding them changed none of the IMU's and GPS's numbers). Mounting
+rotations are ``rpy_deg`` (roll, pitch, yaw), sensor frame to body, ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+
+Barometer (at the IMU): the ISA troposphere ``P = P0 (1 - L h / T0)^(g0 M / (R L))`` (P0 101325 Pa,
+T0 288.15 K, L 0.0065 K/m, M 0.0289644 kg/mol, R 8.31446 J/(mol K), g0 9.80665 m/s^2 whatever the
+config's gravity) of the measured height ``h = origin.h_m - p_z(tau) + b_baro(t) + n``: origin.h_m
+is taken as the altitude of p_z = 0; ``b_baro`` a random walk from ``bias_start_m`` (m/sqrt(s),
+piecewise linear between 100 Hz knots), n white (``sigma_m``); a share ``spike_fraction`` of the
+samples gets +-``spike_pa``; the pressure is rounded to ``lsb_pa``; the temperature is
+``temperature_c`` plus noise.
+
+The scene: the ground is the plane z = ``range.ground_z_m`` (NED): the vehicle stands on it at rest
+with the IMU (p = 0) that far above it; ``range.obstacles`` are boxes [north, east, size, height]
+standing on it (a square footprint of side size centred at north, east). Ray casting is exact
+(plane: t = (z_g - o_z) / d_z for d_z > 0; boxes: the slab method).
+
+Range finder: boresight the sensor's +z, ``d(tau) = R(tau) R_bs e_z`` from ``o = p(tau) + R(tau) r``;
+the distance to the first surface, + noise; a share ``outlier_fraction`` replaced by a uniform
+spurious short reading in [min_m, distance]; rounded to ``lsb_m``; then REP 117: below ``min_m``
+-inf, beyond ``max_m`` (or no return) +inf.
+
+Laser scanner (2D): beam j's direction ``[cos psi_j, sin psi_j, 0]`` in the scanner frame, psi_j
+from -fov/2 to +fov/2 in beams - 1 equal steps; in the world ``R(tau) R_bl u_j`` from ``p(tau) +
+R(tau) r``; every beam of a scan at the scan's tau (no sweep); + noise; +inf beyond max_m (no
+return), -inf below min_m. The default ``rpy_deg`` [-90, -90, 0] gives ``R_bl = [[0, 1, 0], [0, 0,
+1], [1, 0, 0]]``: the scanner's x is the body's down (psi = 0 looks straight down), its y the
+body's forward (psi > 0 towards the nose), its z the body's right: the scan plane is the body's x-z
+plane.
+
+Magnetometer: ``m = R_bm^T R(tau)^T m_e + b(t) + n``, rounded to ``lsb``; m_e = ``field_ned_gauss``,
+``b`` the hard iron in the magnetometer frame (a random walk from ``bias_start``); a share
+``nan_fraction`` of the samples is NaN (as drivers that publish NaN between updates).
 """
 
 from __future__ import annotations
@@ -65,7 +103,8 @@ from calibgraph.output import atomic_directory, dump_yaml
 
 LOG_START_UNIX = 1.7e9  # s: tlog record times, ROS header stamps and the bin's GPS week/time are this + t
 ALIAS = "simulate_flight"  # the packaged config `calibgraph simulate flight` names
-TRUTH_CSV_HEADER = ("t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,bax,bay,baz,bgx,bgy,bgz,gps_bn,gps_be,gps_bd")
+TRUTH_CSV_HEADER = ("t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,bax,bay,baz,bgx,bgy,bgz,gps_bn,gps_be,gps_bd,"
+                    "baro_bias,bmx,bmy,bmz")
 GPS_BIAS_KNOT_HZ = 100.0
 _GAUSS_NODES = 5  # Gauss-Legendre nodes per IMU interval for the averages (exact to degree 9)
 
@@ -101,6 +140,82 @@ class FlightGpsConfig(Strict):
     outlier_m: float = Field(5.0, ge=0)
 
 
+class FlightBaroConfig(Strict):
+    enabled: bool = True
+    rate_hz: float = Field(50.0, gt=0, le=1000)
+    time_offset_s: float = Field(0.02, ge=-1.0, le=1.0, description="s, latency: a sample stamped t measures at t - dt")
+    sigma_m: float = Field(0.1, ge=0, description="m, white noise on the height")
+    bias_start_m: float = Field(1.5, description="m, the height bias at t = 0")
+    bias_random_walk: float = Field(0.05, ge=0, description="m/sqrt(s)")
+    lsb_pa: float = Field(1.0, ge=0, description="Pa; 0 = no quantisation")
+    spike_fraction: float = Field(0.002, ge=0, le=0.5)
+    spike_pa: float = Field(300.0, ge=0)
+    temperature_c: float = Field(20.0, ge=-60, le=80)
+    temperature_sigma_c: float = Field(0.1, ge=0)
+
+
+Obstacle = tuple[float, float, float, float]  # north m, east m, size m (square footprint), height m
+
+
+class FlightRangeConfig(Strict):
+    enabled: bool = True
+    rate_hz: float = Field(20.0, gt=0, le=1000)
+    lever_arm: Vec3 = (0.05, 0.02, 0.08)
+    rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+    time_offset_s: float = Field(0.01, ge=-1.0, le=1.0)
+    sigma_m: float = Field(0.02, ge=0)
+    lsb_m: float = Field(0.01, ge=0)
+    min_m: float = Field(0.05, ge=0)
+    max_m: float = Field(40.0, gt=0)
+    fov_deg: float = Field(3.0, gt=0, lt=180)
+    outlier_fraction: float = Field(0.01, ge=0, le=0.5)
+    ground_z_m: float = Field(0.15, ge=0, le=10)
+    obstacles: list[Obstacle] = Field(default_factory=lambda: [(8.0, 6.0, 5.0, 2.5)])
+
+    @model_validator(mode="after")
+    def _sound(self):
+        if self.min_m >= self.max_m:
+            raise ValueError(f"min_m ({self.min_m}) must be below max_m ({self.max_m})")
+        for i, (n, e, size, height) in enumerate(self.obstacles):
+            if size <= 0 or height <= 0:
+                raise ValueError(f"obstacles[{i}]: size_m and height_m must be positive")
+            if abs(n) < size / 2 and abs(e) < size / 2:
+                raise ValueError(f"obstacles[{i}] covers the take-off point (north 0, east 0)")
+        return self
+
+
+class FlightLaserConfig(Strict):
+    enabled: bool = True
+    rate_hz: float = Field(10.0, gt=0, le=100)
+    beams: int = Field(180, ge=2, le=4096)
+    fov_deg: float = Field(180.0, gt=0, le=360)
+    rpy_deg: Vec3 = (-90.0, -90.0, 0.0)
+    lever_arm: Vec3 = (-0.05, 0.0, 0.1)
+    time_offset_s: float = Field(0.0, ge=-1.0, le=1.0)
+    min_m: float = Field(0.02, ge=0)
+    max_m: float = Field(30.0, gt=0)
+    sigma_m: float = Field(0.01, ge=0)
+
+    @model_validator(mode="after")
+    def _sound(self):
+        if self.min_m >= self.max_m:
+            raise ValueError(f"min_m ({self.min_m}) must be below max_m ({self.max_m})")
+        return self
+
+
+class FlightMagConfig(Strict):
+    enabled: bool = True
+    rate_hz: float = Field(50.0, gt=0, le=1000)
+    field_ned_gauss: Vec3 = (0.215, 0.014, 0.433)
+    rpy_deg: Vec3 = (0.5, -1.0, 2.0)
+    bias_start: Vec3 = (0.05, -0.03, 0.02)
+    bias_random_walk: float = Field(2e-4, ge=0, description="gauss/sqrt(s)")
+    sigma: float = Field(0.002, ge=0, description="gauss per axis")
+    time_offset_s: float = Field(0.0, ge=-1.0, le=1.0)
+    nan_fraction: float = Field(0.0, ge=0, le=0.5)
+    lsb: float = Field(0.0015, ge=0, description="gauss; 0 = no quantisation")
+
+
 class OriginConfig(Strict):
     lat_deg: float = Field(47.397742, ge=-89.9, le=89.9)
     lon_deg: float = Field(8.545594, ge=-180, le=180)
@@ -125,6 +240,10 @@ class FlightSimulateConfig(Strict):
     gps: FlightGpsConfig = Field(default_factory=FlightGpsConfig)
     origin: OriginConfig = Field(default_factory=OriginConfig)
     trajectory: TrajectoryConfig = Field(default_factory=TrajectoryConfig)
+    baro: FlightBaroConfig = Field(default_factory=FlightBaroConfig)
+    range: FlightRangeConfig = Field(default_factory=FlightRangeConfig)
+    laser: FlightLaserConfig = Field(default_factory=FlightLaserConfig)
+    mag: FlightMagConfig = Field(default_factory=FlightMagConfig)
     outputs: list[Literal["tlog", "bag", "bin"]] = Field(default_factory=lambda: ["tlog", "bag"])
 
     @model_validator(mode="after")
@@ -132,8 +251,15 @@ class FlightSimulateConfig(Strict):
         if self.still_s + self.trajectory.takeoff_s >= self.duration_s:
             raise ValueError(f"duration_s ({self.duration_s}) must exceed still_s + trajectory.takeoff_s "
                              f"({self.still_s + self.trajectory.takeoff_s})")
-        if abs(self.gps.time_offset_s) >= self.duration_s / 2:
-            raise ValueError("gps.time_offset_s must be well inside the flight's duration")
+        for name in ("gps", "baro", "range", "laser", "mag"):
+            if abs(getattr(self, name).time_offset_s) >= self.duration_s / 2:
+                raise ValueError(f"{name}.time_offset_s must be well inside the flight's duration")
+        ground = self.range.ground_z_m
+        for name in ("range", "laser"):
+            sensor = getattr(self, name)
+            if sensor.enabled and sensor.lever_arm[2] >= ground:
+                raise ValueError(f"{name}.lever_arm z ({sensor.lever_arm[2]}) must be above the ground at rest: less "
+                                 f"than range.ground_z_m ({ground}), the ground's NED z when the IMU is at z = 0")
         return self
 
 
@@ -393,15 +519,28 @@ def quantise(x: np.ndarray, lsb: float) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class GpsBias:
-    """The GPS position bias b_p(t): a 3-D random walk from 0 at knots, piecewise linear between."""
+class BiasTrack:
+    """A bias process b(t): a random walk at knots, piecewise linear between (the GPS position bias
+    from 0, the barometer's height bias, the magnetometer's hard iron). ``knots`` (K, d); b(t) (T, d)."""
 
     knots_t: np.ndarray
-    knots: np.ndarray  # (K, 3)
+    knots: np.ndarray  # (K, d)
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        return np.stack([np.interp(t, self.knots_t, self.knots[:, i]) for i in range(3)], axis=1)
+        return np.stack([np.interp(t, self.knots_t, self.knots[:, i]) for i in range(self.knots.shape[1])], axis=1)
+
+
+GpsBias = BiasTrack  # the GPS position bias b_p(t): 3-D, from 0
+
+
+def bias_track(rng: np.random.Generator, start: Sequence[float], strength: float, duration_s: float) -> BiasTrack:
+    """A random walk from ``start`` (d values) at GPS_BIAS_KNOT_HZ knots over [0, duration_s]."""
+    knots_t = np.arange(int(math.ceil(duration_s * GPS_BIAS_KNOT_HZ)) + 2) / GPS_BIAS_KNOT_HZ
+    dims = len(start)
+    steps = rng.normal(size=(len(knots_t) - 1, dims)) * (strength * np.sqrt(np.diff(knots_t)))[:, None]
+    return BiasTrack(knots_t, np.asarray(start, dtype=np.float64) + np.vstack([np.zeros((1, dims)),
+                                                                               np.cumsum(steps, axis=0)]))
 
 
 def gps_stamps(rng: np.random.Generator, rate_hz: float, duration_s: float, offset_s: float) -> np.ndarray:
@@ -419,6 +558,99 @@ def ned_to_enu(x: np.ndarray) -> np.ndarray:
 
 def frd_to_flu(x: np.ndarray) -> np.ndarray:
     return np.column_stack([x[:, 0], -x[:, 1], -x[:, 2]])
+
+
+# -- the new sensors: clocks, the atmosphere, rays, rotations -------------------------------------
+
+ISA_P0 = 101325.0  # Pa, sea-level pressure
+ISA_T0 = 288.15  # K, sea-level temperature
+ISA_L = 0.0065  # K/m, the troposphere's lapse rate
+ISA_M = 0.0289644  # kg/mol, molar mass of dry air
+ISA_R = 8.31446  # J/(mol K), the gas constant
+ISA_G = 9.80665  # m/s^2, the standard gravity of the ISA (not the config's gravity)
+ISA_EXPONENT = ISA_G * ISA_M / (ISA_R * ISA_L)  # 5.2559
+
+
+def isa_pressure(h: np.ndarray) -> np.ndarray:
+    """ISA troposphere pressure (Pa) at altitude h (m above MSL): P0 (1 - L h / T0)^(g M / (R L))."""
+    return ISA_P0 * (1.0 - ISA_L * np.asarray(h, dtype=np.float64) / ISA_T0) ** ISA_EXPONENT
+
+
+def isa_altitude(p: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`isa_pressure`: altitude (m above MSL) of pressure p (Pa)."""
+    return ISA_T0 / ISA_L * (1.0 - (np.asarray(p, dtype=np.float64) / ISA_P0) ** (1.0 / ISA_EXPONENT))
+
+
+def rpy_matrix(rpy_deg: Sequence[float]) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) of (roll, pitch, yaw) in degrees: sensor frame to body."""
+    r, p, y = np.radians(np.asarray(rpy_deg, dtype=np.float64))
+    Rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
+    Ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
+    Rz = np.array([[math.cos(y), -math.sin(y), 0], [math.sin(y), math.cos(y), 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def sensor_stamps(rng: np.random.Generator, rate_hz: float, duration_s: float, offset_s: float,
+                  ticks_per_s: float = 1e6) -> np.ndarray:
+    """Stamps on a sensor's own grid ``phase + k / rate`` (a random phase, drawn first from ``rng``),
+    rounded to the clock's tick (1e6: whole µs; 1e3: whole ms, as MAVLink's time_boot_ms carries
+    them), kept where the stamp and the measured instant (stamp - offset) lie inside [0, duration]."""
+    phase = rng.uniform(0.0, 1.0 / rate_hz)
+    t = np.round((phase + np.arange(int(duration_s * rate_hz) + 2) / rate_hz) * ticks_per_s) / ticks_per_s
+    lo, hi = max(0.0, offset_s), min(duration_s, duration_s + offset_s)
+    return t[(t >= lo) & (t <= hi)]
+
+
+def obstacle_boxes(obstacles: Sequence[Sequence[float]], ground_z: float) -> np.ndarray:
+    """(K, 2, 3) NED corners lo, hi of the boxes [north, east, size, height] standing on the ground."""
+    out = np.zeros((len(obstacles), 2, 3))
+    for k, (n, e, size, height) in enumerate(obstacles):
+        out[k, 0] = (n - size / 2, e - size / 2, ground_z - height)
+        out[k, 1] = (n + size / 2, e + size / 2, ground_z)
+    return out
+
+
+RAY_CHUNK = 1 << 18
+
+
+def cast_rays(origin: np.ndarray, direction: np.ndarray, ground_z: float, boxes: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Exact distances along unit rays (N, 3) from ``origin`` (N, 3), NED, to the first surface: the
+    horizontal ground plane z = ground_z (hit only going down, d_z > 0) or a box (slab method; a ray
+    starting inside a box reads 0). Returns the distance (inf: nothing hit) and what was hit (-1
+    nothing, 0 the ground, k + 1 box k)."""
+    n = len(origin)
+    dist = np.full(n, np.inf)
+    what = np.full(n, -1, dtype=np.int64)
+    for a in range(0, n, RAY_CHUNK):
+        o, d = origin[a:a + RAY_CHUNK], direction[a:a + RAY_CHUNK]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_ground = (ground_z - o[:, 2]) / d[:, 2]
+        best = np.where((d[:, 2] > 0) & (t_ground >= 0), t_ground, np.inf)
+        hit = np.where(np.isfinite(best), 0, -1)
+        if len(boxes):
+            lo, hi = boxes[None, :, 0, :], boxes[None, :, 1, :]  # (1, K, 3)
+            oo, dd = o[:, None, :], d[:, None, :]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t1, t2 = (lo - oo) / dd, (hi - oo) / dd
+            parallel = dd == 0
+            inside = (oo >= lo) & (oo <= hi)
+            t_near = np.where(parallel, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2)).max(axis=2)
+            t_far = np.where(parallel, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2)).min(axis=2)
+            met = (t_near <= t_far) & (t_far >= 0)
+            t_box = np.where(met, np.maximum(t_near, 0.0), np.inf)  # (n, K)
+            k = np.argmin(t_box, axis=1)
+            t_k = t_box[np.arange(len(o)), k]
+            closer = t_k < best
+            best = np.where(closer, t_k, best)
+            hit = np.where(closer, k + 1, hit)
+        dist[a:a + RAY_CHUNK], what[a:a + RAY_CHUNK] = best, hit
+    return dist, what
+
+
+def out_of_range(d: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """REP 117: readings below ``lo`` become -inf (too close), above ``hi`` or no return +inf."""
+    return np.where(d > hi, np.inf, np.where(d < lo, -np.inf, d))
 
 
 # -- the session ----------------------------------------------------------------------------------
@@ -439,6 +671,8 @@ class TruthState:
     accel_bias: np.ndarray
     gyro_bias: np.ndarray
     gps_bias: np.ndarray
+    baro_bias: np.ndarray  # (T,) m; NaN when the barometer is disabled
+    mag_bias: np.ndarray  # (T, 3) gauss, magnetometer frame; NaN when disabled
 
 
 @dataclass
@@ -456,6 +690,61 @@ class FlightTruth:
     gps_antenna: np.ndarray  # (M, 3) p(tau) + R(tau) r, tau = gps_t - time_offset_s
     gps_antenna_vel: np.ndarray  # (M, 3) v(tau) + R(tau) (omega(tau) x r)
     gps_outlier: np.ndarray  # (M,) bool
+
+
+@dataclass
+class BaroData:
+    """Barometer samples (stamps on their own 50 Hz grid, whole ms) and their truth."""
+
+    t: np.ndarray  # (B,) stamps, s; sample k measures at t_k - time_offset_s
+    pressure_pa: np.ndarray  # (B,) measured static pressure, Pa (ISA of the measured height, spikes, rounded)
+    temperature_c: np.ndarray  # (B,) degC
+    altitude_true: np.ndarray  # (B,) origin.h_m - p_z(t_k - dt): the IMU's true altitude, m
+    bias: np.ndarray  # (B,) b_baro(t_k), m
+    spike: np.ndarray  # (B,) bool: the sample carries a pressure spike of +-spike_pa
+    time_offset_s: float
+
+
+@dataclass
+class RangeData:
+    """The downward range finder's readings (REP 117: -inf too close, +inf beyond max_m or no return)."""
+
+    t: np.ndarray  # (R,) stamps, s (whole ms)
+    distance_m: np.ndarray  # (R,) measured, quantised; +-inf out of range
+    true_m: np.ndarray  # (R,) the exact distance along the boresight at t - dt (inf: nothing hit)
+    hit: np.ndarray  # (R,) int: -1 nothing, 0 the ground, k + 1 obstacle k
+    outlier: np.ndarray  # (R,) bool: a spurious short reading
+    lever_arm: np.ndarray  # (3,) body FRD, m
+    R_bs: np.ndarray  # (3, 3) sensor to body (the boresight is the sensor's +z)
+    time_offset_s: float
+
+
+@dataclass
+class LaserData:
+    """2D laser scans: beam j at angle psi_j about the scanner's z axis, direction [cos, sin, 0]."""
+
+    t: np.ndarray  # (S,) stamps, s (whole µs); every beam of scan k measures at t_k - dt
+    angles: np.ndarray  # (M,) rad, from -fov/2 to +fov/2
+    ranges: np.ndarray  # (S, M) m; +inf no return within max_m, -inf closer than min_m
+    true_m: np.ndarray  # (S, M) the exact distances (inf: nothing hit)
+    hit: np.ndarray  # (S, M) int: -1 nothing, 0 the ground, k + 1 obstacle k
+    lever_arm: np.ndarray
+    R_bl: np.ndarray  # (3, 3) scanner to body
+    time_offset_s: float
+
+
+@dataclass
+class MagData:
+    """Magnetometer samples in the magnetometer's own frame (FRD-like, R_bm takes it to the body), gauss."""
+
+    t: np.ndarray  # (G,) stamps, s (whole µs)
+    values: np.ndarray  # (G, 3) measured; NaN rows where the driver gave none
+    true: np.ndarray  # (G, 3) R_bm^T R(t - dt)^T m_e: no bias, noise or rounding
+    bias: np.ndarray  # (G, 3) the hard-iron bias b(t_k), magnetometer frame
+    nan: np.ndarray  # (G,) bool
+    R_bm: np.ndarray  # (3, 3) magnetometer to body
+    field_ned: np.ndarray  # (3,) m_e, gauss
+    time_offset_s: float
 
 
 @dataclass
@@ -480,10 +769,17 @@ class FlightSession:
     config: FlightSimulateConfig
     gps_bias_fn: GpsBias = field(repr=False)  # b_p(t) at any t
     imu_interval_end: float = 0.0  # t_N: the end of the last sample's interval
+    baro: BaroData | None = None  # None: the sensor is disabled
+    range: RangeData | None = None
+    laser: LaserData | None = None
+    mag: MagData | None = None
+    baro_bias_fn: BiasTrack | None = field(default=None, repr=False)  # b_baro(t) (T, 1), m
+    mag_bias_fn: BiasTrack | None = field(default=None, repr=False)  # b_mag(t) (T, 3), gauss
 
     def truth_at(self, t: float | np.ndarray) -> TruthState:
         """The truth at arbitrary times: p, v, a, R, q, omega, f_b exact from the analytic path; the
-        IMU biases linear between the IMU stamps, the GPS bias its piecewise-linear process."""
+        IMU biases linear between the IMU stamps; the GPS, barometer and magnetometer biases their
+        piecewise-linear processes (NaN for a disabled sensor)."""
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         st = self.path.state(t)
         tr = self.truth
@@ -491,8 +787,10 @@ class FlightSession:
         q = matrix_to_quat(st.R)
         near = tr.q[np.clip(np.searchsorted(tr.t, t), 0, len(tr.t) - 1)]
         q *= np.where(np.sum(q * near, axis=1) < 0, -1.0, 1.0)[:, None]  # the sign of truth.q's
+        baro = self.baro_bias_fn(t)[:, 0] if self.baro_bias_fn is not None else np.full(len(t), np.nan)
+        mag = self.mag_bias_fn(t) if self.mag_bias_fn is not None else np.full((len(t), 3), np.nan)
         return TruthState(t, st.p, st.v, st.a, q, st.R, st.omega, st.f_b,
-                          lin(tr.accel_bias), lin(tr.gyro_bias), self.gps_bias_fn(t))
+                          lin(tr.accel_bias), lin(tr.gyro_bias), self.gps_bias_fn(t), baro, mag)
 
     def antenna_at(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The antenna's true position p + R r and velocity v + R (omega x r) at times ``t``."""
@@ -507,8 +805,9 @@ def simulate_flight(cfg: FlightSimulateConfig | None = None) -> FlightSession:
     trajectory, the clocks, the IMU errors and the GPS errors draw from separate streams, so turning
     a noise off leaves the rest unchanged."""
     cfg = cfg or FlightSimulateConfig()
-    rng_path, rng_clock, rng_imu, rng_gps = (np.random.default_rng(s)
-                                            for s in np.random.SeedSequence(cfg.seed).spawn(4))
+    # New streams go at the end of the spawn list: the first four (and so the IMU and GPS) do not change.
+    rng_path, rng_clock, rng_imu, rng_gps, rng_baro, rng_range, rng_laser, rng_mag = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(8))
     path = random_path(rng_path, cfg)
     imu, gps = cfg.imu, cfg.gps
 
@@ -546,13 +845,90 @@ def simulate_flight(cfg: FlightSimulateConfig | None = None) -> FlightSession:
     gps_vel = antenna_vel + vel_noise
     gps_llh = ned_to_llh(gps_ned, cfg.origin)
 
+    baro, baro_fn = simulate_baro(rng_baro, path, cfg) if cfg.baro.enabled else (None, None)
+    rng_data = simulate_range(rng_range, path, cfg) if cfg.range.enabled else None
+    laser = simulate_laser(rng_laser, path, cfg) if cfg.laser.enabled else None
+    mag, mag_fn = simulate_mag(rng_mag, path, cfg) if cfg.mag.enabled else (None, None)
+
     truth = FlightTruth(t=t, p=st.p, v=st.v, q=matrix_to_quat(st.R), omega=st.omega, accel_bias=b_a, gyro_bias=b_g,
                         gps_bias=b_p, gps_antenna=antenna, gps_antenna_vel=antenna_vel, gps_outlier=outlier)
     return FlightSession(imu_t=t, accel=accel, gyro=gyro, accel_true=f_true, gyro_true=w_true, gps_t=gps_t,
                          gps_llh=gps_llh, gps_ned=gps_ned, gps_vel_ned=gps_vel, truth=truth, lever_arm=r,
                          time_offset_s=float(gps.time_offset_s),
                          origin=(cfg.origin.lat_deg, cfg.origin.lon_deg, cfg.origin.h_m), gravity=cfg.gravity,
-                         path=path, config=cfg, imu_interval_end=float(instants[-1]), gps_bias_fn=bias_fn)
+                         path=path, config=cfg, imu_interval_end=float(instants[-1]), gps_bias_fn=bias_fn,
+                         baro=baro, range=rng_data, laser=laser, mag=mag, baro_bias_fn=baro_fn, mag_bias_fn=mag_fn)
+
+
+def simulate_baro(rng: np.random.Generator, path: FlightPath, cfg: FlightSimulateConfig) -> tuple[BaroData, BiasTrack]:
+    """Pressure of the ISA troposphere at the measured height origin.h_m - p_z(t - dt) + b(t) + n."""
+    b = cfg.baro
+    t = sensor_stamps(rng, b.rate_hz, cfg.duration_s, b.time_offset_s, ticks_per_s=1e3)
+    track = bias_track(rng, (b.bias_start_m,), b.bias_random_walk, cfg.duration_s)
+    altitude = cfg.origin.h_m - path.position_derivatives(t - b.time_offset_s)[0][:, 2]
+    bias = track(t)[:, 0]
+    height = altitude + bias + rng.normal(size=len(t)) * b.sigma_m
+    spike = rng.uniform(size=len(t)) < b.spike_fraction
+    sign = np.where(rng.uniform(size=len(t)) < 0.5, -1.0, 1.0)
+    pressure = quantise(isa_pressure(height) + np.where(spike, sign * b.spike_pa, 0.0), b.lsb_pa)
+    temperature = b.temperature_c + rng.normal(size=len(t)) * b.temperature_sigma_c
+    return BaroData(t, pressure, temperature, altitude, bias, spike, float(b.time_offset_s)), track
+
+
+def simulate_range(rng: np.random.Generator, path: FlightPath, cfg: FlightSimulateConfig) -> RangeData:
+    """The exact distance along the boresight R(tau) R_bs e_z from p(tau) + R(tau) r to the ground or
+    a box, tau = t - dt; noise, spurious short readings, rounding, then REP 117's out-of-range marks."""
+    c = cfg.range
+    t = sensor_stamps(rng, c.rate_hz, cfg.duration_s, c.time_offset_s, ticks_per_s=1e3)
+    st = path.state(t - c.time_offset_s)
+    R_bs, r = rpy_matrix(c.rpy_deg), np.asarray(c.lever_arm, dtype=np.float64)
+    origin = st.p + st.R @ r
+    direction = st.R @ R_bs[:, 2]
+    true, hit = cast_rays(origin, direction, c.ground_z_m, obstacle_boxes(c.obstacles, c.ground_z_m))
+    noisy = true + rng.normal(size=len(t)) * c.sigma_m
+    outlier = rng.uniform(size=len(t)) < c.outlier_fraction
+    spurious = c.min_m + rng.uniform(size=len(t)) * (np.minimum(true, c.max_m) - c.min_m)
+    measured = quantise(np.where(outlier, spurious, noisy), c.lsb_m)
+    return RangeData(t, out_of_range(measured, c.min_m, c.max_m), true, hit, outlier, r, R_bs, float(c.time_offset_s))
+
+
+def laser_angles(c: FlightLaserConfig) -> np.ndarray:
+    """Beam angles (rad): -fov/2 to +fov/2 in beams - 1 equal steps."""
+    return np.radians(np.linspace(-c.fov_deg / 2, c.fov_deg / 2, c.beams))
+
+
+def simulate_laser(rng: np.random.Generator, path: FlightPath, cfg: FlightSimulateConfig) -> LaserData:
+    """Every beam of a scan from p(tau) + R(tau) r along R(tau) R_bl [cos psi_j, sin psi_j, 0]."""
+    c = cfg.laser
+    t = sensor_stamps(rng, c.rate_hz, cfg.duration_s, c.time_offset_s)
+    st = path.state(t - c.time_offset_s)
+    R_bl, r = rpy_matrix(c.rpy_deg), np.asarray(c.lever_arm, dtype=np.float64)
+    psi = laser_angles(c)
+    beams_b = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1) @ R_bl.T  # (M, 3) body
+    origin = st.p + st.R @ r
+    direction = np.einsum("sij,mj->smi", st.R, beams_b).reshape(-1, 3)
+    ground = cfg.range.ground_z_m
+    true, hit = cast_rays(np.repeat(origin, len(psi), axis=0), direction, ground,
+                          obstacle_boxes(cfg.range.obstacles, ground))
+    shape = (len(t), len(psi))
+    noisy = true + rng.normal(size=len(true)) * c.sigma_m
+    return LaserData(t, psi, out_of_range(noisy, c.min_m, c.max_m).reshape(shape), true.reshape(shape),
+                     hit.reshape(shape), r, R_bl, float(c.time_offset_s))
+
+
+def simulate_mag(rng: np.random.Generator, path: FlightPath, cfg: FlightSimulateConfig) -> tuple[MagData, BiasTrack]:
+    """m = R_bm^T R(tau)^T m_e + b(t) + n, rounded; a share nan_fraction of the samples NaN."""
+    c = cfg.mag
+    t = sensor_stamps(rng, c.rate_hz, cfg.duration_s, c.time_offset_s)
+    track = bias_track(rng, c.bias_start, c.bias_random_walk, cfg.duration_s)
+    st = path.state(t - c.time_offset_s)
+    R_bm, m_e = rpy_matrix(c.rpy_deg), np.asarray(c.field_ned_gauss, dtype=np.float64)
+    true = np.einsum("nji,j->ni", st.R, m_e) @ R_bm  # rows: R_bm^T (R^T m_e)
+    bias = track(t)
+    values = quantise(true + bias + rng.normal(size=(len(t), 3)) * c.sigma, c.lsb)
+    nan = rng.uniform(size=len(t)) < c.nan_fraction
+    values[nan] = np.nan
+    return MagData(t, values, true, bias, nan, R_bm, m_e, float(c.time_offset_s)), track
 
 
 def ned_to_llh(ned: np.ndarray, origin: OriginConfig) -> np.ndarray:
@@ -590,8 +966,13 @@ def _usec(t: np.ndarray) -> np.ndarray:
 
 
 def write_tlog(path: Path, s: FlightSession) -> int:
-    """HIGHRES_IMU per IMU sample (FRD, SI, time_usec = t) and GPS_RAW_INT per fix (time_usec = stamp),
-    each record logged at LOG_START_UNIX + its time, in time order."""
+    """HIGHRES_IMU per IMU sample (FRD, SI, time_usec = t, fields_updated: accel and gyro) and GPS_RAW_INT
+    per fix (time_usec = stamp); with the sensors enabled, SCALED_PRESSURE per barometer sample
+    (time_boot_ms, press_abs hPa, temperature cdegC), DISTANCE_SENSOR per range reading (cm, id 0,
+    orientation 25 = PITCH_270, down; out of range: max_distance + 1 cm beyond, min_distance - 1 cm
+    too close) and a HIGHRES_IMU per magnetometer sample whose fields_updated flags only xmag, ymag,
+    zmag (gauss, the magnetometer frame; NaN kept). Each record logged at LOG_START_UNIX + its time,
+    in time order. The laser scanner has no MAVLink form: it is left out."""
     from calibgraph.readers.mavlink_writer import imu_messages, new_mav, write_tlog as write
 
     mav = new_mav()
@@ -607,6 +988,29 @@ def write_tlog(path: Path, s: FlightSession) -> int:
                 for i, u in enumerate(_usec(s.gps_t))]
     records = [(t, 0, m) for t, m in zip(s.imu_t.tolist(), imu_msgs)] + [
         (t, 1, m) for t, m in zip(s.gps_t.tolist(), gps_msgs)]
+    if s.baro is not None:
+        ms = _int(s.baro.t * 1e3).tolist()
+        hpa = (s.baro.pressure_pa / 100.0).tolist()
+        cdeg = _int(s.baro.temperature_c * 100).tolist()
+        records += [(t, 2, mav.scaled_pressure_encode(ms[i], hpa[i], 0.0, cdeg[i], 0))
+                    for i, t in enumerate(s.baro.t.tolist())]
+    if s.range is not None:
+        c = s.config.range
+        lo, hi = int(round(c.min_m * 100)), int(round(c.max_m * 100))
+        d = s.range.distance_m
+        cm = np.where(d == np.inf, hi + 1, np.where(d == -np.inf, max(lo - 1, 0), np.rint(np.where(
+            np.isfinite(d), d, 0.0) * 100))).astype(np.int64).tolist()
+        ms = _int(s.range.t * 1e3).tolist()
+        fov = math.radians(c.fov_deg)
+        cov = min(int(round((c.sigma_m * 100) ** 2)), 254)
+        records += [(t, 3, mav.distance_sensor_encode(ms[i], lo, hi, cm[i], 0, 0, 25, cov, fov, fov, (0, 0, 0, 0), 0))
+                    for i, t in enumerate(s.range.t.tolist())]
+    if s.mag is not None:
+        us = _usec(s.mag.t).tolist()
+        values = s.mag.values.tolist()
+        mag_only = 0b111000000  # fields_updated: xmag, ymag, zmag (bits 6-8)
+        records += [(t, 4, mav.highres_imu_encode(us[i], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *values[i], 0.0, 0.0, 0.0,
+                                                  0.0, mag_only, 0)) for i, t in enumerate(s.mag.t.tolist())]
     records.sort(key=lambda r: (r[0], r[1]))
     return write(path, ((LOG_START_UNIX + t, m) for t, _, m in records), mav=mav)
 
@@ -617,8 +1021,12 @@ def _int(x: np.ndarray) -> np.ndarray:
 
 def write_bag(path: Path, s: FlightSession) -> int:
     """A ROS 1 bag (REP-103 frames): sensor_msgs/Imu on /imu/data in body FLU, sensor_msgs/NavSatFix on
-    /fix (ellipsoidal altitude, ENU covariance), geometry_msgs/TwistStamped on /fix_velocity (ENU).
-    Header stamps and receive times are LOG_START_UNIX + t."""
+    /fix (ellipsoidal altitude, ENU covariance), geometry_msgs/TwistStamped on /fix_velocity (ENU);
+    with the sensors enabled sensor_msgs/FluidPressure on /baro (Pa), sensor_msgs/Range on /range (m,
+    frame 'range', INFRARED; REP 117: -inf too close, +inf beyond max_range), sensor_msgs/LaserScan on
+    /scan (frame 'laser'; +inf no return, -inf too close) and sensor_msgs/MagneticField on /mag (tesla,
+    the magnetometer frame's FLU version (x, -y, -z); NaN samples NaN). Header stamps and receive
+    times are LOG_START_UNIX + t."""
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -661,9 +1069,55 @@ def write_bag(path: Path, s: FlightSession) -> int:
             position_covariance=pos_cov, position_covariance_type=2)))
         records.append((ns, 2, T["geometry_msgs/msg/TwistStamped"](
             header=header(ns, "enu"), twist=T["geometry_msgs/msg/Twist"](linear=v3(vel[i]), angular=zero3))))
+    topics = [("/imu/data", "sensor_msgs/msg/Imu"), ("/fix", "sensor_msgs/msg/NavSatFix"),
+              ("/fix_velocity", "geometry_msgs/msg/TwistStamped")]
+    if s.baro is not None:
+        k = len(topics)
+        topics.append(("/baro", "sensor_msgs/msg/FluidPressure"))
+        b = s.config.baro
+        # sigma_m as a pressure: |dP/dh| = P g M / (R T) of the ISA at the origin's altitude
+        h0 = s.origin[2]
+        dp_dh = isa_pressure(np.array([h0]))[0] * ISA_G * ISA_M / (ISA_R * (ISA_T0 - ISA_L * h0))
+        variance = (b.sigma_m * dp_dh) ** 2
+        Fluid = T["sensor_msgs/msg/FluidPressure"]
+        for u, pa in zip(_usec(s.baro.t).tolist(), s.baro.pressure_pa.tolist()):
+            ns = start_ns + u * 1000
+            records.append((ns, k, Fluid(header=header(ns, "baro"), fluid_pressure=pa, variance=variance)))
+    if s.range is not None:
+        k = len(topics)
+        topics.append(("/range", "sensor_msgs/msg/Range"))
+        c = s.config.range
+        Range = T["sensor_msgs/msg/Range"]
+        fov = math.radians(c.fov_deg)
+        for u, d in zip(_usec(s.range.t).tolist(), s.range.distance_m.tolist()):
+            ns = start_ns + u * 1000
+            records.append((ns, k, Range(header=header(ns, "range"), radiation_type=1, field_of_view=fov,
+                                         min_range=c.min_m, max_range=c.max_m, range=d)))
+    if s.laser is not None:
+        k = len(topics)
+        topics.append(("/scan", "sensor_msgs/msg/LaserScan"))
+        c = s.config.laser
+        Scan = T["sensor_msgs/msg/LaserScan"]
+        psi = s.laser.angles
+        step = float(psi[1] - psi[0])
+        ranges = s.laser.ranges.astype(np.float32)
+        empty = np.zeros(0, dtype=np.float32)
+        for i, u in enumerate(_usec(s.laser.t).tolist()):
+            ns = start_ns + u * 1000
+            records.append((ns, k, Scan(header=header(ns, "laser"), angle_min=float(psi[0]), angle_max=float(psi[-1]),
+                                        angle_increment=step, time_increment=0.0, scan_time=1.0 / c.rate_hz,
+                                        range_min=c.min_m, range_max=c.max_m, ranges=ranges[i], intensities=empty)))
+    if s.mag is not None:
+        k = len(topics)
+        topics.append(("/mag", "sensor_msgs/msg/MagneticField"))
+        Mag = T["sensor_msgs/msg/MagneticField"]
+        tesla = frd_to_flu(s.mag.values) * 1e-4  # gauss -> T, the magnetometer frame's FLU version
+        mag_cov = np.diag([(s.config.mag.sigma * 1e-4) ** 2] * 3).reshape(-1)
+        for i, u in enumerate(_usec(s.mag.t).tolist()):
+            ns = start_ns + u * 1000
+            records.append((ns, k, Mag(header=header(ns, "mag"), magnetic_field=v3(tesla[i]),
+                                       magnetic_field_covariance=mag_cov)))
     records.sort(key=lambda r: (r[0], r[1]))
-    topics = (("/imu/data", "sensor_msgs/msg/Imu"), ("/fix", "sensor_msgs/msg/NavSatFix"),
-              ("/fix_velocity", "geometry_msgs/msg/TwistStamped"))
     with Writer(path) as writer:
         conns = [writer.add_connection(name, msgtype, typestore=ts) for name, msgtype in topics]
         for ns, k, msg in records:
@@ -681,7 +1135,11 @@ def write_bin(path: Path, s: FlightSession, *, vertical_velocity: bool = True) -
     GMS/GWk from LOG_START_UNIX + t, Lat/Lng 1e-7 deg, Alt cm (the ellipsoidal height: Und 0),
     Spd m/s, GCrs deg, VZ m/s positive down) and the GPA logged with it (HAcc, VAcc, SAcc: the
     simulated 1-sigma figures; VV 1: vertical velocity given, or 0 with ``vertical_velocity=False``,
-    a receiver without it, which readers take as no vd, as in the tlog), in time order. Returns the
+    a receiver without it, which readers take as no vd, as in the tlog); with the sensors enabled BARO
+    (Press Pa, Temp degC, Alt m: the ISA altitude above that of the first second's median pressure,
+    ArduPilot's ground calibration), RFND (Dist m, Stat 4 good; out of range Dist 0 with Stat 2 too
+    close or 3 too far; Orient 25, down) and MAG (MagX.. milligauss int16, the magnetometer frame;
+    NaN samples are not logged), in time order. The laser scanner has no DataFlash form. Returns the
     records written (FMT and unit records included)."""
     from calibgraph.readers.mavlink_writer import write_dataflash
 
@@ -703,20 +1161,41 @@ def write_bin(path: Path, s: FlightSession, *, vertical_velocity: bool = True) -
                                        float(speed[i]), float(course[i]), float(vd[i]), 0.0, 1))))
         records.append((u, 2, ("GPA", (u, 0, 1.2, g.sigma_h_m, g.sigma_v_m, g.velocity_sigma, 0.0,
                                        int(vertical_velocity), u // 1000, delta_ms, 0.0, 0))))
+    if s.baro is not None:
+        press = s.baro.pressure_pa
+        first = press[s.baro.t <= s.baro.t[0] + 1.0]
+        alt = isa_altitude(press) - isa_altitude(np.array([np.median(first)]))[0]  # above the ground calibration
+        temp = s.baro.temperature_c.tolist()
+        for i, u in enumerate(_usec(s.baro.t).tolist()):
+            records.append((u, 3, ("BARO", (u, 0, float(alt[i]), float(press[i]), temp[i], 0.0, u // 1000, 0.0,
+                                            s.config.baro.temperature_c, 1))))
+    if s.range is not None:
+        d = s.range.distance_m
+        stat = np.where(d == np.inf, 3, np.where(d == -np.inf, 2, 4)).tolist()  # OutOfRangeHigh, Low, Good
+        dist = np.where(np.isfinite(d), d, 0.0).tolist()
+        for i, u in enumerate(_usec(s.range.t).tolist()):
+            records.append((u, 4, ("RFND", (u, 0, dist[i], stat[i], 25))))
+    if s.mag is not None:
+        mg = np.rint(np.nan_to_num(s.mag.values) * 1e3).astype(np.int64).tolist()  # milligauss (int16)
+        for i, u in enumerate(_usec(s.mag.t).tolist()):
+            if not s.mag.nan[i]:  # DataFlash has no NaN for an int16: the sample is not logged
+                records.append((u, 5, ("MAG", (u, 0, *mg[i], 0, 0, 0, 0, 0, 0, 1, u))))
     records.sort(key=lambda r: (r[0], r[1]))
     return write_dataflash(path, (m for _, _, m in records))
 
 
 def write_truth_csv(path: Path, s: FlightSession) -> int:
-    """One row per GPS stamp t: the state at t (IMU position, velocity, attitude, IMU biases) and the
-    GPS bias process b_p at t."""
+    """One row per GPS stamp t: the state at t (IMU position, velocity, attitude, IMU biases), the
+    GPS bias process b_p at t, the barometer's height bias and the magnetometer's hard-iron bias at t
+    (empty where the sensor is disabled)."""
     st = s.truth_at(s.gps_t)
-    rows = np.column_stack([s.gps_t, st.p, st.v, st.q, st.accel_bias, st.gyro_bias, st.gps_bias]) + 0.0  # no -0
+    rows = np.column_stack([s.gps_t, st.p, st.v, st.q, st.accel_bias, st.gyro_bias, st.gps_bias, st.baro_bias,
+                            st.mag_bias]) + 0.0  # no -0
     with open(path, "w", newline="", encoding="utf-8") as handle:
         handle.write(TRUTH_CSV_HEADER + "\n")
         writer = csv.writer(handle)
         for row in rows:
-            writer.writerow([f"{row[0]:.6f}"] + [f"{x:.9g}" for x in row[1:]])
+            writer.writerow([f"{row[0]:.6f}"] + [f"{x:.9g}" if np.isfinite(x) else "" for x in row[1:]])
     return len(rows)
 
 
@@ -738,17 +1217,57 @@ CONVENTIONS = {
     "gps_velocity": "v_fix(t) = v(t - dt) + R(t - dt) (omega_b(t - dt) x lever_arm) + n_v (NED)",
     "geodetic": "fixes converted with pymap3d.ned2geodetic about origin; the altitude is the WGS84 ellipsoidal height "
                 "(also in GPS_RAW_INT.alt, which MAVLink defines as MSL, and alt_ellipsoid)",
-    "tlog": "HIGHRES_IMU (FRD, m/s^2, rad/s, time_usec = t * 1e6) and GPS_RAW_INT (time_usec = stamp * 1e6, "
-            "fix_type 3, lat/lon 1e-7 deg, alt mm ellipsoidal, vel = horizontal speed cm/s, cog cdeg; no vertical "
-            "velocity); record times LOG_START_UNIX + t",
+    "sensor_clocks": "each sensor has its own grid, rate_hz with a random phase; barometer and range finder stamps "
+                     "whole ms (MAVLink's time_boot_ms carries them), laser and magnetometer whole µs; a sample "
+                     "stamped t measures at t - time_offset_s",
+    "barometer": "at the IMU (no lever arm); the ISA troposphere P = P0 (1 - L h / T0)^(g0 M / (R L)), P0 101325 Pa, "
+                 "T0 288.15 K, L 0.0065 K/m, M 0.0289644 kg/mol, R 8.31446 J/(mol K), g0 9.80665 m/s^2, of the "
+                 "measured height h = origin.h_m - p_z(t - dt) + b_baro(t) + n (origin.h_m is the altitude of "
+                 "p_z = 0); b_baro a random walk from bias_start_m; spikes of +-spike_pa; rounded to lsb_pa; "
+                 "temperature temperature_c + noise",
+    "scene": "the ground is the horizontal plane z = range.ground_z_m (NED, down): the vehicle stands on it at rest "
+             "with the IMU at z = 0, ground_z_m above it; obstacles are boxes [north, east, size, height] standing "
+             "on the ground (square footprint of side size centred at north, east); range finder and laser see "
+             "the same scene; distances are exact ray intersections",
+    "range_finder": "sensor frame to body by rpy_deg (R = Rz(yaw) Ry(pitch) Rx(roll)), boresight the sensor's +z "
+                    "(rpy 0: body down); a reading stamped t is the distance from p(tau) + R(tau) lever_arm along "
+                    "R(tau) R_bs e_z to the first surface, tau = t - dt, + noise, a share outlier_fraction replaced "
+                    "by a uniform short reading in [min_m, distance], rounded to lsb_m; below min_m: -inf, beyond "
+                    "max_m or no return: +inf (REP 117)",
+    "laser": "2D scanner, frame to body by rpy_deg; beam j direction [cos psi_j, sin psi_j, 0] in the scanner frame, "
+             "psi from -fov/2 to +fov/2 in beams - 1 steps (angle_min + j angle_increment); the default rpy "
+             "[-90, -90, 0] gives R_bl = [[0, 1, 0], [0, 0, 1], [1, 0, 0]]: scanner x = body down (psi = 0 looks "
+             "straight down), scanner y = body forward (psi > 0 towards the nose), scanner z = body right, so the "
+             "scan plane is the body's x-z plane; every beam of a scan measures at t - dt (no sweep within a "
+             "scan); + noise; +inf no return within max_m, -inf closer than min_m; bag only (no MAVLink or "
+             "DataFlash form)",
+    "magnetometer": "m = R_bm^T R(tau)^T m_e + b(t) + n, rounded to lsb, tau = t - dt; R_bm magnetometer frame to "
+                    "body by rpy_deg, m_e = field_ned_gauss (NED, gauss), b the hard iron in the magnetometer frame "
+                    "(random walk from bias_start); a share nan_fraction of the samples NaN",
+    "tlog": "HIGHRES_IMU (FRD, m/s^2, rad/s, time_usec = t * 1e6, fields_updated 0b111111: accel, gyro) and "
+            "GPS_RAW_INT (time_usec = stamp * 1e6, fix_type 3, lat/lon 1e-7 deg, alt mm ellipsoidal, vel = "
+            "horizontal speed cm/s, cog cdeg; no vertical velocity); SCALED_PRESSURE (time_boot_ms, press_abs "
+            "hPa, temperature cdegC); DISTANCE_SENSOR (time_boot_ms, current_distance cm, min/max_distance cm, "
+            "id 0, orientation 25 = PITCH_270 down; out of range: max_distance + 1 or min_distance - 1); the "
+            "magnetometer as HIGHRES_IMU messages of its own (time_usec = stamp, xmag.. gauss in the "
+            "magnetometer frame, NaN kept, fields_updated 0b111000000: only the mag), which the reader gives "
+            "as mag[0]; record times LOG_START_UNIX + t",
     "bag": "ROS 1, REP-103: /imu/data sensor_msgs/Imu in body FLU (x forward, y left, z up: FRD with y and z "
            "negated; at rest z reads +g), /fix sensor_msgs/NavSatFix (ellipsoidal altitude, ENU covariance), "
-           "/fix_velocity geometry_msgs/TwistStamped (ENU: east, north, up); header stamps LOG_START_UNIX + t",
+           "/fix_velocity geometry_msgs/TwistStamped (ENU: east, north, up), /baro sensor_msgs/FluidPressure "
+           "(Pa), /range sensor_msgs/Range (m, frame 'range', INFRARED, REP 117 +-inf), /scan "
+           "sensor_msgs/LaserScan (m, frame 'laser', +inf no return), /mag sensor_msgs/MagneticField (tesla, the "
+           "magnetometer frame's FLU version: (x, -y, -z) of its FRD reading; NaN kept); header stamps "
+           "LOG_START_UNIX + t",
     "bin": "ArduPilot DataFlash: IMU (FRD, GyrX.. rad/s, AccX.. m/s^2, float32, TimeUS = t * 1e6), GPS (TimeUS = "
            "stamp * 1e6, Status 3, Lat/Lng 1e-7 deg, Alt cm ellipsoidal (in the MSL field; Und 0), Spd m/s, GCrs deg, "
-           "VZ m/s positive down) and GPA (HAcc, VAcc, SAcc the simulated 1-sigma, VV 1) with each fix",
-    "truth_csv": "one row per GPS stamp t: the IMU's state at t (p NED, v NED, q body to world, IMU biases) and the "
-                 "GPS bias b_p(t) (n, e, d)",
+           "VZ m/s positive down) and GPA (HAcc, VAcc, SAcc the simulated 1-sigma, VV 1) with each fix; BARO "
+           "(Press Pa, Temp degC, Alt m above the first second's pressure); RFND (Dist m, Stat 4 good, out of "
+           "range Dist 0 with Stat 2 too close or 3 too far, Orient 25); MAG (MagX.. milligauss, the magnetometer "
+           "frame; NaN samples not logged)",
+    "truth_csv": "one row per GPS stamp t: the IMU's state at t (p NED, v NED, q body to world, IMU biases), the "
+                 "GPS bias b_p(t) (n, e, d), the barometer's height bias b_baro(t) (m) and the magnetometer's hard "
+                 "iron b(t) (gauss, magnetometer frame); empty for a disabled sensor",
 }
 
 
@@ -776,8 +1295,63 @@ def truth_yaml(s: FlightSession) -> dict:
                 "outlier_stamps": [float(x) for x in s.gps_t[s.truth.gps_outlier]]},
         "still_s": cfg.still_s,
         "motion": flight_stats(s),
+        **sensor_truth(s),
         "config": cfg.model_dump(mode="json"),
     }
+
+
+def _floats(x) -> list[float]:
+    return [float(v) + 0.0 for v in np.asarray(x, dtype=np.float64).reshape(-1)]
+
+
+def _matrix(R: np.ndarray) -> list[list[float]]:
+    return [_floats(row) for row in np.where(np.abs(R) < 1e-15, 0.0, R)]
+
+
+def sensor_truth(s: FlightSession) -> dict:
+    """truth.yaml's sections of the barometer, range finder, laser and magnetometer (absent when disabled)."""
+    cfg = s.config
+    out: dict = {}
+    if s.range is not None or s.laser is not None:
+        out["scene"] = {"ground_z_m": cfg.range.ground_z_m,
+                        "obstacles": [dict(zip(("north_m", "east_m", "size_m", "height_m"), _floats(o)))
+                                      for o in cfg.range.obstacles]}
+    if s.baro is not None:
+        b = s.baro
+        ends = s.baro_bias_fn(np.array([0.0, cfg.duration_s]))  # b_baro at t = 0 and at the end
+        out["baro"] = {
+            "samples": int(len(b.t)), "rate_hz": cfg.baro.rate_hz, "time_offset_s": b.time_offset_s,
+            "altitude_of_p_z_0_m": s.origin[2], "bias_start_m": float(ends[0, 0]), "bias_end_m": float(ends[1, 0]),
+            "bias_track_m": {"min": float(b.bias.min()), "max": float(b.bias.max()), "mean": float(b.bias.mean()),
+                             "std": float(b.bias.std())},
+            "spikes": int(b.spike.sum()), "sigma_m": cfg.baro.sigma_m,
+        }
+    if s.range is not None:
+        r = s.range
+        out["range"] = {
+            "samples": int(len(r.t)), "lever_arm": _floats(r.lever_arm), "rpy_deg": list(cfg.range.rpy_deg),
+            "R_bs": _matrix(r.R_bs), "time_offset_s": r.time_offset_s,
+            "out_of_range_low": int(np.sum(r.distance_m == -np.inf)),
+            "out_of_range_high": int(np.sum(r.distance_m == np.inf)), "outliers": int(r.outlier.sum()),
+            "obstacle_hits": int(np.sum(r.hit > 0)),
+        }
+    if s.laser is not None:
+        l = s.laser
+        out["laser"] = {
+            "scans": int(len(l.t)), "beams": int(len(l.angles)), "angle_min_rad": float(l.angles[0]),
+            "angle_increment_rad": float(l.angles[1] - l.angles[0]), "lever_arm": _floats(l.lever_arm),
+            "rpy_deg": list(cfg.laser.rpy_deg), "R_bl": _matrix(l.R_bl), "time_offset_s": l.time_offset_s,
+            "no_return_share": float(np.mean(l.ranges == np.inf)), "obstacle_hit_share": float(np.mean(l.hit > 0)),
+        }
+    if s.mag is not None:
+        m = s.mag
+        ends = s.mag_bias_fn(np.array([0.0, cfg.duration_s]))
+        out["mag"] = {
+            "samples": int(len(m.t)), "field_ned_gauss": _floats(m.field_ned), "rpy_deg": list(cfg.mag.rpy_deg),
+            "R_bm": _matrix(m.R_bm), "time_offset_s": m.time_offset_s, "bias_start": _floats(ends[0]),
+            "bias_end": _floats(ends[1]), "sigma": cfg.mag.sigma, "nan_samples": int(m.nan.sum()),
+        }
+    return out
 
 
 def load_config(spec: str | Path = ALIAS, overrides: Sequence[str] = ()) -> FlightSimulateConfig:
@@ -811,4 +1385,6 @@ def simulate_flight_from_config(spec: str | Path | dict, out: Path, overrides: S
 
 __all__ = ["FlightSimulateConfig", "FlightSession", "FlightTruth", "TruthState", "FlightPath", "simulate_flight",
            "simulate_flight_from_config", "load_config", "truth_yaml", "flight_stats", "matrix_to_quat",
-           "quat_to_matrix", "LOG_START_UNIX", "TRUTH_CSV_HEADER"]
+           "quat_to_matrix", "LOG_START_UNIX", "TRUTH_CSV_HEADER", "BaroData", "RangeData", "LaserData", "MagData",
+           "BiasTrack", "isa_pressure", "isa_altitude", "rpy_matrix", "cast_rays", "write_tlog", "write_bag",
+           "write_bin", "write_truth_csv", "sensor_truth"]

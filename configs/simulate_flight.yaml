@@ -1,5 +1,6 @@
 simulate: flight
-# A simulated multicopter flight with known truth: IMU + GPS (calibgraph simulate flight).
+# A simulated multicopter flight with known truth: IMU + GPS, barometer, downward range finder, 2D laser
+# scanner and magnetometer (calibgraph simulate flight).
 #   calibgraph simulate flight --out sim/ --set duration_s=300 --set gps.time_offset_s=0.1
 # Writes session.tlog, session.bag (session.bin: see outputs), truth.csv, truth.yaml (frames and conventions in words).
 # World NED about `origin`, body FRD, gravity g_w = [0, 0, +g], quaternions Hamilton [w, x, y, z]
@@ -8,6 +9,11 @@ simulate: flight
 #   gyroscope:      omega_m = omega_b + b_g + n_g
 #   GPS fix stamped t:  p_fix = p(t - dt) + R(t - dt) lever_arm + b_p(t - dt) + n     (dt = time_offset_s)
 #   GPS velocity:       v_fix = v(t - dt) + R(t - dt) (omega_b(t - dt) x lever_arm) + n_v
+#   barometer:      P = P0 (1 - L h / T0)^(g0 M / (R L)) of h = origin.h_m - p_z(t - dt) + b_baro(t) + n (ISA)
+#   range finder:   the exact distance along R(t - dt) R_bs e_z from p(t - dt) + R(t - dt) lever_arm to the ground
+#                   or a box, + n; laser: the same along R R_bl [cos psi_j, sin psi_j, 0] for every beam
+#   magnetometer:   m = R_bm^T R(t - dt)^T m_e + b(t) + n
+# Each sensor has its own clock (rate_hz, a random phase) and its own random stream.
 # Every value below is the default.
 seed: 0                      # the trajectory, the clocks, the IMU and the GPS errors draw from separate streams
 duration_s: 120.0            # s, the whole recording
@@ -47,6 +53,65 @@ trajectory:
   max_speed: 6.0             # m/s, bound on the horizontal path's speed
   max_accel: 3.0             # m/s^2, bound on the horizontal path's acceleration (tilts to about 17 deg)
   yaw_rate_deg_s: 15.0       # deg/s, the constant part of the turn rate (sign drawn at random)
+baro:                        # barometer at the IMU; stamps whole ms (time_boot_ms in the tlog)
+  enabled: true              # false: no barometer in any output
+  rate_hz: 50.0              # samples on the barometer's own grid (a random phase)
+  time_offset_s: 0.02        # s, latency: a sample stamped t measures the height at t - time_offset_s
+  sigma_m: 0.1               # m, white noise on the height (before the ISA conversion to pressure)
+  bias_start_m: 1.5          # m, the height bias b_baro at t = 0 (the reading's height minus the true altitude)
+  bias_random_walk: 0.05     # m/sqrt(s), b_baro's random walk (piecewise linear between 100 Hz knots)
+  lsb_pa: 1.0                # Pa, pressures rounded to a multiple of this; 0: not rounded
+  spike_fraction: 0.002      # share of samples with a pressure spike ...
+  spike_pa: 300.0            # ... of +- this many Pa (sign at random)
+  temperature_c: 20.0        # degC, the (constant) temperature reported with each sample ...
+  temperature_sigma_c: 0.1   # ... plus white noise of this std
+range:                       # downward range finder (lidar-lite, PX4 distance_sensor); stamps whole ms
+  enabled: true              # false: no range finder in any output
+  rate_hz: 20.0              # readings on its own grid
+  lever_arm: [0.05, 0.02, 0.08]  # m, IMU -> sensor in the body (FRD)
+  rpy_deg: [0.0, 0.0, 0.0]   # sensor frame to body, R = Rz(yaw) Ry(pitch) Rx(roll); the boresight is the sensor's +z
+                             # (rpy 0: straight down the body z)
+  time_offset_s: 0.01        # s, a reading stamped t measures at t - time_offset_s
+  sigma_m: 0.02              # m, white noise on the distance
+  lsb_m: 0.01                # m, distances rounded to a multiple of this (cm, as MAVLink and DataFlash store them)
+  min_m: 0.05                # m, readings below: out of range (ROS Range -inf, DISTANCE_SENSOR min_distance - 1 cm,
+                             # RFND Dist 0 Stat 2)
+  max_m: 40.0                # m, readings beyond (or no return): out of range (ROS +inf, DISTANCE_SENSOR max_distance
+                             # + 1 cm, RFND Dist 0 Stat 3)
+  fov_deg: 3.0               # deg, field of view written in the messages (the ray itself is exact)
+  outlier_fraction: 0.01     # share of spurious short readings, uniform in [min_m, the true distance]
+  ground_z_m: 0.15           # m, NED z of the flat ground: the vehicle stands on it with the IMU at z = 0, 0.15 m
+                             # above it, so at rest the range finder reads 0.15 - 0.08 = 0.07 m (the laser and the
+                             # range finder see the same ground and obstacles)
+  obstacles: [[8.0, 6.0, 5.0, 2.5]]  # boxes on the ground [north m, east m, size m, height m]: a square footprint
+                             # of side size centred at (north, east), height above the ground; [] for none
+laser:                       # 2D laser scanner measuring height (ROS sensor_msgs/LaserScan: in the bag only)
+  enabled: true              # false: no /scan in the bag
+  rate_hz: 10.0              # scans on its own grid (whole µs); every beam of a scan measures at t - time_offset_s
+  beams: 180                 # beams per scan ...
+  fov_deg: 180.0             # ... from -fov/2 to +fov/2 (angle_increment fov / (beams - 1)) about the scanner's z;
+                             # beam j direction [cos psi_j, sin psi_j, 0] in the scanner frame
+  rpy_deg: [-90.0, -90.0, 0.0]  # scanner frame to body: this gives R_bl = [[0, 1, 0], [0, 0, 1], [1, 0, 0]], the
+                             # scanner x along body down (psi = 0 straight down), y forward, z right: the scan plane
+                             # is the body's x-z plane
+  lever_arm: [-0.05, 0.0, 0.1]  # m, IMU -> scanner in the body (FRD)
+  time_offset_s: 0.0         # s, latency of the scans
+  min_m: 0.02                # m, beams closer: -inf (REP 117, too close)
+  max_m: 30.0                # m, beams beyond (or no return): +inf
+  sigma_m: 0.01              # m, white noise on each beam
+mag:                         # magnetometer; stamps whole µs
+  enabled: true              # false: no magnetometer in any output
+  rate_hz: 50.0              # samples on its own grid
+  field_ned_gauss: [0.215, 0.014, 0.433]  # gauss, the earth field m_e in NED (about Zurich, WMM)
+  rpy_deg: [0.5, -1.0, 2.0]  # magnetometer frame to body, R_bm = Rz(yaw) Ry(pitch) Rx(roll)
+  bias_start: [0.05, -0.03, 0.02]  # gauss, the hard-iron bias at t = 0, in the magnetometer frame
+  bias_random_walk: 2.0e-4   # gauss/sqrt(s), the bias's random walk
+  sigma: 0.002               # gauss, white noise per axis
+  time_offset_s: 0.0         # s, a sample stamped t measures the attitude at t - time_offset_s
+  nan_fraction: 0.0          # share of samples written as NaN (drivers that publish NaN between updates;
+                             # not logged in the DataFlash log, which has no NaN for its int16)
+  lsb: 0.0015                # gauss, readings rounded to a multiple of this; 0: not rounded
 outputs: [tlog, bag]         # tlog: session.tlog (MAVLink); bag: session.bag (ROS 1); truth.csv, truth.yaml always;
                              # bin: session.bin, an ArduPilot DataFlash log: IMU (FRD, rad/s, m/s^2), GPS (Lat/Lng,
-                             # Alt ellipsoidal, Spd, GCrs, VZ down) and GPA (HAcc, VAcc, VV) per fix
+                             # Alt ellipsoidal, Spd, GCrs, VZ down) and GPA (HAcc, VAcc, VV) per fix, BARO, RFND, MAG.
+                             # The laser is in the bag only (no MAVLink or DataFlash form)
