@@ -1,5 +1,8 @@
 """Flight report: the track over the GPS fixes, the altitude, the bias tracks, the GPS residuals
-against the noise model, and the parameter table, as PNGs and ``report.html`` beside them."""
+against the noise model, and the parameter table, as PNGs and ``report.html`` beside them. Where
+the log has them, the aiding sensors too: each height sensor against the estimated height, the
+barometer's and the magnetometer's bias tracks, the magnetometer's residuals, and what each
+sensor told the graph. A log without them gets the same report as before."""
 
 from __future__ import annotations
 
@@ -19,6 +22,11 @@ CHI2_MAX = 20.0  # the histogram's range; beyond it, counted in the legend
 DPI = 100
 TRACK, FIXES, OUTLIER, REFERENCE = "#1f77b4", "0.55", "#d62728", "#ff7f0e"
 AXES_NED = ("north", "east", "down")
+SENSOR_COLORS = {"baro": "#9467bd", "range": "#17becf", "laser": "#8c564b"}
+SENSOR_NAMES = {"gps": "GPS position", "gps_velocity": "GPS velocity", "baro": "barometer", "range": "range finder",
+                "laser": "2D laser", "mag": "magnetometer", "odometry": "wheel odometry"}
+OUTLIER_SIGMA = 3.0  # a sample beyond 3 sigma is an outlier (as flight_results counts them)
+WHITENED_MAX = 5.0  # the whitened histogram's range, in sigmas
 
 
 def _stride(n: int, limit: int = MAX_POINTS) -> slice:
@@ -229,6 +237,318 @@ def plot_residuals(path: Path, data, res: dict, t0: float) -> None:
     _save(fig, path)
 
 
+# -- the aiding sensors ----------------------------------------------------------------------------
+
+
+def _aiding(sol):
+    """The solution's aiding sensors (``flight_sensors.Aiding``), or None."""
+    builder = getattr(sol, "builder", None)
+    return None if builder is None else builder.aid
+
+
+def _sensor_offset(sol, name: str) -> float:
+    return float(flight_results.constant(sol, f"{name}.time_offset")[0][0])
+
+
+def _lim(r: np.ndarray, sigma: np.ndarray) -> float:
+    """A symmetric axis limit for residuals: their robust spread or the noise model's, not the outliers."""
+    ok = np.abs(r) <= OUTLIER_SIGMA * sigma
+    inl = r[ok] if ok.any() else r
+    mad = 1.4826 * np.median(np.abs(inl - np.median(inl))) if inl.size else 0.0
+    return max(6.0 * mad, 3.0 * float(np.median(sigma)) if sigma.size else 0.0, 1e-4)
+
+
+def _residual_panel(ax, t: np.ndarray, r: np.ndarray, sigma: np.ndarray, color: str, unit: str, name: str,
+                    scale: float = 1.0, fmt: str = "{:.3f}", stats_in_legend: bool = False) -> None:
+    """Residuals over time against the ±1σ of the noise model; outliers (beyond 3σ) crossed,
+    clipped to the axis's edge; the inliers' RMS beside the axes (or as the legend's last entry)."""
+    order = np.argsort(t, kind="stable")
+    t, r, sigma = t[order], r[order] * scale, sigma[order] * scale
+    out = np.abs(r) > OUTLIER_SIGMA * sigma
+    lim = _lim(r, sigma)
+    s = _stride(len(t))
+    ax.fill_between(t[s], -sigma[s], sigma[s], color="0.82", lw=0, label="±1σ of the noise model")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ti, ri = t[~out], r[~out]
+    si = _stride(len(ti))
+    ax.plot(ti[si], ri[si], ".", ms=2.5, color=color, label="sample")
+    if out.any():
+        many = out.sum() > 300  # a cloud of crosses hides the inliers: smaller ones
+        so = _stride(int(out.sum()))
+        ax.plot(t[out][so], np.clip(r[out][so], -0.97 * lim, 0.97 * lim), "x", ms=3 if many else 5,
+                mew=0.7 if many else 1.3, color=OUTLIER,
+                label=f"beyond {OUTLIER_SIGMA:g}σ ({int(out.sum())})\n(beyond the axis: on its edge)")
+    ax.set_ylim(-lim, lim)
+    rms = float(np.sqrt(np.mean(ri ** 2))) if ri.size else float("nan")
+    beyond = int((np.abs(r) > lim).sum())
+    more = f"; {beyond} beyond the axis" if beyond else ""
+    stats = f"{name}: RMS {fmt.format(rms)} {unit}\n(inliers){more}"
+    if stats_in_legend:
+        ax.plot([], [], " ", label=stats)
+    else:
+        ax.text(1.01, 0.02, stats, transform=ax.transAxes, va="bottom", fontsize=8)
+    ax.grid(True, lw=0.4, color="0.85")
+
+
+def height_series(sol, st) -> list[dict]:
+    """Per height sensor present: its height on the state clock (the barometer's bias removed, a
+    range sensor's corrected by its lever arm and the attitude), the estimate it measures, and the
+    factor's residuals (predicted − measured)."""
+    aid = _aiding(sol)
+    if aid is None:
+        return []
+    out = []
+    if aid.baro is not None and "baro_bias" in st.extra:
+        tb = aid.baro.t - _sensor_offset(sol, "baro")
+        res = flight_results.batch_residuals(sol, "baro")
+        out.append({
+            "name": "baro", "label": "barometer (its bias removed)", "t": tb,
+            "h": aid.baro.height - np.interp(tb, st.t, st.extra["baro_bias"]),
+            "estimate": -st.p[:, 2], "estimate_sigma": st.sigma[:, 2],
+            "estimate_label": "estimated height (−p_z)", "ylabel": "height above\nthe origin [m]",
+            "res": res, "res_offset": _sensor_offset(sol, "baro"),
+            "res_label": "residual [m]", "stream": aid.baro.stream,
+        })
+    if "ground_z" in st.extra:
+        for group, label in (("range", "range finder"), ("laser", "2D laser (the scan's mean height)")):
+            rh = flight_results._range_height(sol, st, group)
+            if rh is None:
+                continue
+            res = flight_results.batch_residuals(sol, group)
+            sensor = aid.range if group == "range" else aid.laser
+            out.append({
+                "name": group, "label": label + ",\nlever arm and attitude removed", "t": rh[0], "h": rh[1],
+                "estimate": st.extra["ground_z"] - st.p[:, 2], "estimate_sigma": None,
+                "estimate_label": "estimated height above\nthe ground (z_ground − p_z)",
+                "ylabel": "height above\nthe ground [m]", "res": res, "res_offset": _sensor_offset(sol, group),
+                "res_label": "residual along\nthe ray [m]", "stream": sensor.stream,
+            })
+    return out
+
+
+def plot_heights(path: Path, st, series: list[dict], start) -> None:
+    """Each height sensor against the height it measures, its residuals below."""
+    t0 = _time_origin(st.t[0])
+    n = len(series)
+    fig = plt.figure(figsize=(11, 3.9 * n + 0.8))
+    ratios = []
+    for i in range(n):
+        ratios += [2.0, 1.0] + ([0.35] if i < n - 1 else [])
+    grid = fig.add_gridspec(len(ratios), 1, height_ratios=ratios, hspace=0.12)
+    ks = _stride(len(st.t))
+    axes, row = [], 0
+    for i, s in enumerate(series):
+        color = SENSOR_COLORS[s["name"]]
+        ax = fig.add_subplot(grid[row], sharex=axes[0] if axes else None)
+        res_ax = fig.add_subplot(grid[row + 1], sharex=ax)
+        axes += [ax, res_ax]
+        row += 3
+        _shade_still(ax, start, t0)
+        ms = _stride(len(s["t"]))
+        ax.plot(s["t"][ms] - t0, s["h"][ms], ".", ms=2.5, color=color, zorder=3,
+                label=f"{s['label']} ({len(s['t'])})")
+        est, sig = s["estimate"][ks], s["estimate_sigma"]
+        if sig is not None and np.isfinite(sig).all():
+            ax.fill_between(st.t[ks] - t0, est - sig[ks], est + sig[ks], color=TRACK, alpha=0.25, lw=0, zorder=1,
+                            label="±1σ of the estimate")
+        ax.plot(st.t[ks] - t0, est, "-", lw=1.0, color=TRACK, zorder=2, label=s["estimate_label"])
+        ax.set_ylabel(s["ylabel"])
+        ax.grid(True, lw=0.4, color="0.85")
+        ax.tick_params(labelbottom=False)
+        stream = s["stream"].split(" (")[0]  # "baro[0] /baro", without the reader's long description
+        name = SENSOR_NAMES[s["name"]]
+        ax.set_title(f"{name[0].upper() + name[1:]} ({stream}) against the estimated height", fontsize=10)
+        _legend_right(ax)
+        res = s["res"]
+        if res:
+            _residual_panel(res_ax, res["t"] - s["res_offset"] - t0, res["raw"][:, 0], res["sigma"][:, 0], color,
+                            "m", "residual", fmt="{:.3f}", stats_in_legend=True)
+            _legend_right(res_ax, title="predicted − measured", title_fontsize=8)
+        res_ax.set_ylabel(s["res_label"])
+        if i < n - 1:
+            res_ax.tick_params(labelbottom=False)
+    axes[-1].set_xlabel(_time_label(t0))
+    fig.subplots_adjust(left=0.09, right=0.76, top=1.0 - 0.35 / fig.get_figheight(),
+                        bottom=0.55 / fig.get_figheight())
+    _save(fig, path)
+
+
+def baro_minus_gps(sol, data, st, res_gps: dict, gps_offset: float):
+    """The barometer's raw height minus the GPS height at each inlier fix (both on the state
+    clock): the barometer's bias as the GPS alone sees it (plus the GPS's own vertical error)."""
+    aid = _aiding(sol)
+    if aid is None or aid.baro is None:
+        return None
+    tb = aid.baro.t - _sensor_offset(sol, "baro")
+    tg = data.gps_t - gps_offset
+    ok = (tg >= tb[0]) & (tg <= tb[-1]) & (res_gps["chi2"] <= OUTLIER_CHI2) & np.isfinite(data.gps_ned[:, 2])
+    if ok.sum() < 3:
+        return None
+    return tg[ok], np.interp(tg[ok], tb, aid.baro.height) + data.gps_ned[ok, 2]
+
+
+def plot_aiding_biases(path: Path, sol, st, start, versus_gps, mag_units: str) -> list[str]:
+    """The barometer's bias (with the barometer − GPS height for comparison), the magnetometer's
+    hard iron and the ground plane's height, each over the flight with its ±1σ band; returns the
+    panels drawn."""
+    from calibgraph.pipelines.stages.flight_graph import BARO_BIAS, MAG_BIAS
+
+    t0 = _time_origin(st.t[0])
+    ks = _stride(len(st.t))
+    t = st.t[ks] - t0
+    panels = []
+    baro = flight_results.chain(sol, BARO_BIAS) if "baro_bias" in st.extra else None
+    if baro is not None:
+        panels.append("baro")
+    mag = flight_results.chain(sol, MAG_BIAS) if "bmx" in st.extra else None
+    if mag is not None:
+        panels.append("mag")
+    ground = flight_results.ground_track(sol) if "ground_z" in st.extra else None
+    if ground is not None:
+        panels.append("ground")
+    fig, axes = plt.subplots(len(panels), 1, figsize=(11, 0.6 + 2.9 * len(panels)), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    for ax, name in zip(axes, panels):
+        _shade_still(ax, start, t0)
+        ax.grid(True, lw=0.4, color="0.85")
+        if name == "baro":
+            v, sg = baro[0][ks, 0], baro[1][ks, 0]
+            if versus_gps is not None:
+                gs = _stride(len(versus_gps[0]))
+                ax.plot(versus_gps[0][gs] - t0, versus_gps[1][gs], ".", ms=2.5, color=FIXES, zorder=1,
+                        label="barometer − GPS height\nat each fix (the bias as\nthe GPS sees it)")
+            if np.isfinite(sg).all():
+                ax.fill_between(t, v - sg, v + sg, color=SENSOR_COLORS["baro"], alpha=0.25, lw=0, zorder=2,
+                                label="±1σ")
+            ax.plot(t, v, lw=1.3, color=SENSOR_COLORS["baro"], zorder=3,
+                    label=f"estimated: {baro[0][0, 0]:+.2f} → {baro[0][-1, 0]:+.2f} m")
+            if versus_gps is not None:  # the GPS's scatter must not hide the track
+                lo, hi = float(np.nanmin(v - np.nan_to_num(sg))), float(np.nanmax(v + np.nan_to_num(sg)))
+                spread = np.percentile(versus_gps[1], [2, 98])
+                pad = 0.1 * max(hi - lo, spread[1] - spread[0], 0.1)
+                ax.set_ylim(min(lo, spread[0]) - pad, max(hi, spread[1]) + pad)
+            ax.set_ylabel("barometer\nbias [m]")
+            _legend_right(ax, title="height = −p_z + bias;\nstart → end", title_fontsize=8)
+        elif name == "mag":
+            for i, a in enumerate("xyz"):
+                v, sg = mag[0][ks, i], mag[1][ks, i]
+                if np.isfinite(sg).all():
+                    ax.fill_between(t, v - sg, v + sg, color=COLORS[i], alpha=0.2, lw=0)
+                ax.plot(t, v, lw=1.2, color=COLORS[i],
+                        label=f"{a}: {mag[0][0, i]:+.4f} → {mag[0][-1, i]:+.4f}")
+            ax.set_ylabel(f"magnetometer\nhard iron [{mag_units}]")
+            _legend_right(ax, title="magnetometer frame;\nstart → end; band ±1σ", title_fontsize=8)
+        else:
+            v, sg = ground[0][ks], ground[1][ks]
+            if np.isfinite(sg).all():
+                ax.fill_between(t, v - sg, v + sg, color=SENSOR_COLORS["range"], alpha=0.25, lw=0, label="±1σ")
+            ax.plot(t, v, lw=1.3, color=SENSOR_COLORS["range"],
+                    label=f"{ground[0][0]:+.2f} → {ground[0][-1]:+.2f} m")
+            ax.invert_yaxis()  # NED z: down is down on the page
+            ax.set_ylabel("ground plane's\nNED z [m] (down)")
+            _legend_right(ax, title="under the vehicle;\nstart → end", title_fontsize=8)
+    axes[0].set_title("Aiding sensors' bias tracks (random walks) with their ±1σ", fontsize=11)
+    axes[-1].set_xlabel(_time_label(t0))
+    fig.subplots_adjust(left=0.09, right=0.78, top=1.0 - 0.4 / fig.get_figheight(),
+                        bottom=0.5 / fig.get_figheight(), hspace=0.12)
+    _save(fig, path)
+    return panels
+
+
+def normal_pdf(x: np.ndarray) -> np.ndarray:
+    return np.exp(-0.5 * np.asarray(x, float) ** 2) / math.sqrt(2.0 * math.pi)
+
+
+def plot_mag_residuals(path: Path, st, res: dict, offset: float, units: str) -> None:
+    """The in-flight magnetometer's residuals per axis over time, and the histogram of the
+    whitened residuals against the standard normal the noise model claims."""
+    t0 = _time_origin(st.t[0])
+    t = res["t"] - offset - t0
+    raw, sigma = res["raw"], res["sigma"]
+    scale, unit = (1e3, "mG") if units.strip().lower() == "gauss" else (1.0, units)
+    fig = plt.figure(figsize=(11, 8.6))
+    grid = fig.add_gridspec(5, 1, height_ratios=[1, 1, 1, 0.45, 1.6], hspace=0.12)
+    axes = [fig.add_subplot(grid[0])]
+    axes += [fig.add_subplot(grid[i], sharex=axes[0]) for i in (1, 2)]
+    for i, ax in enumerate(axes):
+        _residual_panel(ax, t, raw[:, i], sigma[:, i], COLORS[i], unit, "xyz"[i], scale=scale, fmt="{:.2f}")
+        ax.set_ylabel(f"{'xyz'[i]} [{unit}]")
+        if i < 2:
+            ax.tick_params(labelbottom=False)
+    _legend_right(axes[0])
+    axes[0].set_title("Magnetometer residuals in flight: predicted field (R_bmᵀ Rᵀ m_e + b) − reading",
+                      fontsize=11)
+    axes[2].set_xlabel(_time_label(t0))
+
+    ax = fig.add_subplot(grid[4])
+    w = (raw / sigma).ravel()
+    bins = np.linspace(-WHITENED_MAX, WHITENED_MAX, 51)
+    counts, _ = np.histogram(w, bins=bins)
+    density = counts / max(len(w), 1) / (bins[1] - bins[0])
+    ax.stairs(density, bins, fill=True, color="#9ecae1", label=f"whitened residual, each axis ({len(w)})")
+    x = np.linspace(-WHITENED_MAX, WHITENED_MAX, 300)
+    ax.plot(x, normal_pdf(x), color="k", lw=1.4, label="N(0, 1) density: what the\nnoise model claims")
+    for sgn in (-1, 1):
+        ax.axvline(sgn * OUTLIER_SIGMA, color=OUTLIER, ls="--", lw=1.0,
+                   label=f"±{OUTLIER_SIGMA:g}σ" if sgn > 0 else None)
+    over = int((np.abs(w) > WHITENED_MAX).sum())
+    if over:
+        ax.plot([], [], " ", label=f"{over} beyond ±{WHITENED_MAX:g}σ (not shown)")
+    inl = w[np.abs(w) <= OUTLIER_SIGMA]
+    std = float(np.std(inl)) if inl.size else float("nan")
+    ax.set_xlim(-WHITENED_MAX, WHITENED_MAX)
+    ax.set_ylim(0, max(0.5, 1.1 * float(density.max(initial=0.0))))
+    ax.set_xlabel(f"residual / σ of the noise model (σ = {float(np.median(sigma)) * scale:.2g} {unit}) [1]")
+    ax.set_ylabel("probability density [1]")
+    ax.set_title(f"Whitened residuals against the noise model: their spread within ±{OUTLIER_SIGMA:g}σ "
+                 f"{std:.2f} (0.99 if the sigma is right)", fontsize=10)
+    ax.grid(True, lw=0.4, color="0.85")
+    _legend_right(ax)
+    fig.subplots_adjust(left=0.07, right=0.76, top=0.95, bottom=0.07)
+    _save(fig, path)
+
+
+def agreement_points(sol, st, group: str):
+    """The barometer (its bias removed) and a range sensor's height above the ground at the range
+    sensor's times, as ``flight_results.range_vs_baro`` fits them: (h_range, h_baro)."""
+    aid = _aiding(sol)
+    if aid is None or aid.baro is None or "baro_bias" not in st.extra:
+        return None
+    rh = flight_results._range_height(sol, st, group)
+    if rh is None:
+        return None
+    tb = aid.baro.t - _sensor_offset(sol, "baro")
+    hb = aid.baro.height - np.interp(tb, st.t, st.extra["baro_bias"])
+    t, h = rh
+    inside = (t >= tb[0]) & (t <= tb[-1])
+    return h[inside], np.interp(t[inside], tb, hb)
+
+
+def plot_agreement(path: Path, points: dict, fits: dict) -> None:
+    """The barometer's height against each range sensor's, with the fitted line."""
+    fig, ax = plt.subplots(figsize=(9.5, 5.6))
+    lo, hi = np.inf, -np.inf
+    for group, (x, y) in points.items():
+        fit = fits[f"{group}_vs_baro"]
+        color = SENSOR_COLORS[group]
+        s = _stride(len(x))
+        ax.plot(x[s], y[s], ".", ms=3, color=color, alpha=0.6, label=f"{SENSOR_NAMES[group]} ({len(x)})")
+        xs = np.array([np.min(x), np.max(x)])
+        ax.plot(xs, fit["slope"] * xs + fit["offset_m"], "-", lw=1.6, color=color,
+                label=f"fit: {fit['slope']:.3f} h {fit['offset_m']:+.2f} m\n"
+                      f"residual RMS {fit['residual_rms_m']:.2f} m")
+        ax.plot(xs, xs + fit["offset_m"], ":", lw=1.2, color="k",
+                label="slope 1 through the same offset" if group == next(iter(points)) else None)
+        lo, hi = min(lo, xs[0]), max(hi, xs[1])
+    ax.set_xlabel("height above the ground from the range sensor, lever arm and attitude removed [m]")
+    ax.set_ylabel("barometer height, its bias removed [m]")
+    ax.set_title("Barometer against the range sensors: slope 1 if the barometer's scale is right", fontsize=11)
+    ax.grid(True, lw=0.4, color="0.85")
+    _legend_right(ax)
+    fig.subplots_adjust(left=0.09, right=0.72, top=0.93, bottom=0.1)
+    _save(fig, path)
+
+
 # -- the tables ------------------------------------------------------------------------------------
 
 
@@ -259,7 +579,117 @@ def parameter_rows(f: dict) -> list[tuple[str, str, str]]:
     rows += [(f"GPS residual RMS {a} [m]", f"{v:.3f}", "") for a, v in zip("NED", g["residual_rms_m"])]
     rows.append(("GPS χ²/dof of the inliers [1]", f"{g['normalised_chi2_per_dof']:.2f}", ""))
     rows.append(("GPS fixes (outliers)", f"{g['fixes']} ({g['outliers']})", ""))
+    return rows + aiding_rows(f)
+
+
+HELD = " (held at its prior)"
+
+
+def _sigma(x: float) -> str:
+    """Two significant digits, without an exponent for the sigmas a table shows (100, not 1e+02)."""
+    return f"{x:.0f}" if abs(x) >= 10.0 else f"{x:.2g}"
+
+
+def _offset_row(what: str, e: dict) -> tuple[str, str, str]:
+    return (f"{what} time offset [ms]" + ("" if e["time_offset_estimated"] else HELD),
+            f"{e['time_offset_s'] * 1e3:+.1f}", _sigma(e["time_offset_sigma_s"] * 1e3))
+
+
+def _lever_rows(what: str, e: dict) -> list[tuple[str, str, str]]:
+    return [(f"{what} lever arm {a} [m, body FRD]" + ("" if est else HELD), f"{v:+.3f}", f"{sg:.2g}")
+            for a, v, sg, est in zip("xyz", e["lever_arm"], e["lever_arm_sigma"], e["lever_arm_estimated"])]
+
+
+def aiding_rows(f: dict) -> list[tuple[str, str, str]]:
+    """The aiding sensors' rows of the parameter table (none for a flight without them)."""
+    rows: list[tuple[str, str, str]] = []
+    b = f.get("baro")
+    if b:
+        rows += [("barometer bias at the start [m]", f"{b['bias_start_m']:+.3f}", f"{b['bias_sigma_m']:.2g}"),
+                 ("barometer bias at the end [m]", f"{b['bias_end_m']:+.3f}", f"{b['bias_end_sigma_m']:.2g}"),
+                 _offset_row("barometer", b),
+                 ("barometer noise σ [m]", f"{b['sigma_m']:.3f}", ""),
+                 ("barometer residual RMS [m]", f"{b['residual_rms_m']:.3f}", ""),
+                 ("barometer samples (outliers)", f"{b['samples']} ({b['outliers']})", "")]
+    ground = None
+    for group, what in (("range", "range finder"), ("laser", "2D laser")):
+        e = f.get(group)
+        if not e:
+            continue
+        ground = ground or e
+        rows += _lever_rows(what, e)
+        rows.append(_offset_row(what, e))
+        rows.append((f"{what} residual RMS [m]", f"{e['residual_rms_m']:.3f}", ""))
+        rows.append((f"{what} {'scans' if group == 'laser' else 'samples'} (outliers)",
+                     f"{e['valid']} ({e['outliers']})", ""))
+    if ground:
+        rows += [("ground plane NED z at the start [m]", f"{ground['offset_m']:+.3f}",
+                  f"{ground['offset_sigma_m']:.2g}"),
+                 ("ground plane NED z at the end [m]", f"{ground['ground_end_m']:+.3f}", "")]
+    m = f.get("mag")
+    if m:
+        u = m["units"]
+        rows += _triple("magnetometer hard iron at the start", m["b"], m["b_sigma"], u, "{:+.4f}")
+        rows += _triple("magnetometer hard iron at the end", m["b_end"], m["b_end_sigma"], u, "{:+.4f}")
+        rows += [(f"Earth field {a} [{u}] (prior {p:+.4f})", f"{v:+.4f}", f"{sg:.2g}")
+                 for a, v, sg, p in zip("NED", m["field_ned"], m["field_sigma"], m["field_prior"])]
+        held = "" if m["R_estimated"] else HELD
+        rows += [(f"R_body_mag {a} [deg]{held}", f"{v:+.2f}", f"{sg:.2g}")
+                 for a, v, sg in zip(("roll", "pitch", "yaw"), m["R_body_mag_rpy_deg"], m["R_sigma_deg"])]
+        rows.append(_offset_row("magnetometer", m))
+        rows += [(f"magnetometer residual RMS {a} [{u}]", f"{v:.4f}", "") for a, v in zip("xyz", m["residual_rms"])]
+        rows.append(("magnetometer samples (outliers)", f"{m['samples']} ({m['outliers']})", ""))
     return rows
+
+
+def aiding_notes(f: dict) -> list[tuple[str, str]]:
+    """(what, why) for each aiding constant held at its prior."""
+    out = []
+    for group, what in (("baro", "barometer"), ("range", "range finder"), ("laser", "2D laser"),
+                        ("mag", "magnetometer")):
+        e = f.get(group) or {}
+        for key, name in (("lever_arm_note", "lever arm"), ("time_offset_note", "time offset"),
+                          ("R_note", "rotation R_body_mag")):
+            if key in e:
+                out.append((f"{what} {name}", str(e[key])))
+    return out
+
+
+def _share_cell(share: float) -> str:
+    pct = 100.0 * float(share)
+    return (f"<td style='text-align:left;min-width:12em'><div style='display:inline-block;width:7em;"
+            f"background:#eee;vertical-align:middle'><div style='width:{min(max(pct, 0.0), 100.0):.1f}%;"
+            f"height:0.8em;background:#6baed6'></div></div> {pct:.1f}%</td>")
+
+
+def information_html(f: dict) -> str:
+    """What each sensor told the graph about height and yaw, and the barometer against the range
+    sensors: ``flight.information`` and ``flight.height_agreement``."""
+    text = ""
+    info = f.get("information")
+    if info:
+        groups = list(dict.fromkeys(list(info["height_share"]) + list(info["yaw_share"])))
+        body = "".join(f"<tr><td style='text-align:left'>{html.escape(SENSOR_NAMES.get(g, g))}</td>"
+                       + _share_cell(info["height_share"].get(g, 0.0)) + _share_cell(info["yaw_share"].get(g, 0.0))
+                       + "</tr>" for g in groups)
+        text += ("<h3 id='information'>Information on height and yaw</h3><table><tr><th>sensor</th>"
+                 "<th>share of the height information</th><th>share of the yaw information</th></tr>"
+                 f"{body}</table><p>{html.escape(info['note'])}.</p>")
+    agree = f.get("height_agreement")
+    if agree:
+        body = ""
+        for key, a in agree.items():
+            group = key[: -len("_vs_baro")] if key.endswith("_vs_baro") else key
+            body += (f"<tr><td style='text-align:left'>{html.escape(SENSOR_NAMES.get(group, group))}</td>"
+                     f"<td>{a['slope']:.4f}</td><td>{a['offset_m']:+.3f}</td><td>{a['residual_rms_m']:.3f}</td>"
+                     f"<td>{a['samples']}</td></tr>")
+        relation = next(iter(agree.values()))["relation"]
+        text += ("<h3 id='height-agreement'>Barometer against the range sensors</h3>"
+                 f"<p>The fitted relation: {html.escape(relation)}. A slope away from 1 is a barometer scale "
+                 "error (the temperature it assumes: <code>baro.temperature</code>); the offset is the ground's "
+                 "level on the barometer's scale.</p><table><tr><th>range sensor</th><th>slope [1]</th>"
+                 f"<th>offset [m]</th><th>residual RMS [m]</th><th>samples</th></tr>{body}</table>")
+    return text
 
 
 def _reference_html(ref: dict) -> str:
@@ -280,9 +710,11 @@ def parameters_html(f: dict, notes: list[str]) -> str:
             f"Yaw started from {html.escape(str(f['initialisation']['yaw_from']))}. Biases at the start and at "
             f"the end of the flight; sigmas from the marginal covariances.</p>")
     text += html_table(parameter_rows(f), None)
-    held = [(k[: -len("_note")], v) for k, v in g.items() if k.endswith("_note") and k != "bias_note"]
+    # the aiding sensors' held constants ("range.lever_arm") are listed with their sensor, below
+    held = [(k[: -len("_note")], v) for k, v in g.items() if k.endswith("_note") and k != "bias_note" and "." not in k]
     items = [f"<li><b>{html.escape(k.replace('_', ' '))}</b>: {html.escape(str(v))}</li>" for k, v in held]
     items.append(f"<li><b>GPS bias</b>: {html.escape(g['bias_note'])}</li>")
+    items += [f"<li><b>{html.escape(k)}</b>: {html.escape(v)}</li>" for k, v in aiding_notes(f)]
     items += [f"<li>{html.escape(str(n))}</li>" for n in notes]
     text += f"<ul>{''.join(items)}</ul>"
     if f.get("reference"):
@@ -334,8 +766,72 @@ def sections(out: Path, ctx: Context) -> list[ReportSection]:
              f"residuals against the χ²(3) density the noise model claims; {n_out} of {g['fixes']} fixes are "
              f"outliers (χ² > {OUTLIER_CHI2:g}, p = 0.001; the robust kernel down-weights them)"),
         ]),
+    ] + aiding_report(out, sol, data, st, start, f, res) + [
         ReportSection("Parameters", parameters_html(f, list(ctx.dataset.notes))),
     ]
+
+
+def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict) -> list[ReportSection]:
+    """The aiding sensors' sections, each only where its sensor is in the log (none without)."""
+    aid = _aiding(sol)
+    if aid is None or all(getattr(aid, n) is None for n in ("baro", "range", "laser", "mag")):
+        return []
+    sections: list[ReportSection] = []
+    series = height_series(sol, st)
+    if series:
+        plot_heights(out / "flight_heights.png", st, series, start)
+        names = ", ".join(SENSOR_NAMES[s["name"]] for s in series)
+        streams = "; ".join(f"{SENSOR_NAMES[s['name']]} <code>{html.escape(str(s['stream']))}</code>" for s in series)
+        sections.append(ReportSection("Height sensors", f"<p>Streams: {streams}.</p>", [(
+            "flight_heights.png",
+            f"Each height sensor ({names}) against the height it measures, on the state clock (its time offset "
+            "removed): the barometer's height with its estimated bias removed against the estimated height −p_z "
+            "with its ±1σ band; a range sensor's height above the ground (its distance along the ray, corrected "
+            "by the lever arm and the attitude) against the estimated ground plane's z − p_z. Below each, the "
+            "factor's residuals (predicted − measured) against the ±1σ of the noise model, those beyond "
+            f"{OUTLIER_SIGMA:g}σ crossed (the robust kernel down-weights them: an obstacle under a range finder "
+            "reads short)")]))
+        points = {}
+        for group in ("range", "laser"):
+            if f"{group}_vs_baro" in (f.get("height_agreement") or {}):
+                p = agreement_points(sol, st, group)
+                if p is not None and len(p[0]):
+                    points[group] = p
+        if points:
+            plot_agreement(out / "flight_height_agreement.png", points, f["height_agreement"])
+            sections[-1].images.append((
+                "flight_height_agreement.png",
+                "The barometer's height (its bias removed) against each range sensor's height above the ground at "
+                "the range sensor's samples, with the line fitted through them (flight.height_agreement); over flat "
+                "ground the slope is 1 when the barometer's scale is right"))
+    gps_offset = float(f["gps"]["time_offset_s"])
+    mag_units = (f.get("mag") or {}).get("units", "gauss")
+    if any(k in st.extra for k in ("baro_bias", "bmx", "ground_z")):
+        panels = plot_aiding_biases(out / "flight_aiding_biases.png", sol, st, start,
+                                    baro_minus_gps(sol, data, st, res_gps, gps_offset), mag_units)
+        what = {"baro": "the barometer's bias (barometer height = −p_z + bias) beside the barometer − GPS height "
+                        "at each GPS fix, the bias as the GPS alone sees it with the GPS's own vertical error",
+                "mag": "the magnetometer's in-flight hard iron (magnetometer frame)",
+                "ground": "the ground plane's NED z under the vehicle (down on the page is down)"}
+        sections.append(ReportSection("Aiding sensor biases", "", [(
+            "flight_aiding_biases.png",
+            "Over the flight with their ±1σ bands: " + "; ".join(what[p] for p in panels))]))
+    if aid.mag is not None:
+        res = flight_results.batch_residuals(sol, "mag", 3)
+        if res:
+            units = f["mag"]["units"]
+            plot_mag_residuals(out / "flight_mag_residuals.png", st, res, _sensor_offset(sol, "mag"), units)
+            m = f["mag"]
+            sections.append(ReportSection("Magnetometer", "", [(
+                "flight_mag_residuals.png",
+                f"In-flight magnetometer residuals (predicted field − reading, magnetometer frame) per axis against "
+                f"the ±1σ of the noise model ({m['sigma']:.2g} {units}), and the histogram of the whitened "
+                f"residuals against the N(0, 1) density the noise model claims; {m['outliers']} of {m['samples']} "
+                f"samples beyond {OUTLIER_SIGMA:g}σ")]))
+    info = information_html(f)
+    if info:
+        sections.append(ReportSection("What each sensor told the graph", info))
+    return sections
 
 
 def write(ctx: Context) -> None:
@@ -344,4 +840,5 @@ def write(ctx: Context) -> None:
     write_html(Path(ctx.out) / "report.html", "Flight", ctx.results["calibration"], ctx.report)
 
 
-__all__ = ["write", "sections", "parameter_rows", "chi2_pdf", "reference_track"]
+__all__ = ["write", "sections", "parameter_rows", "aiding_rows", "information_html", "chi2_pdf",
+           "normal_pdf", "reference_track"]
