@@ -146,8 +146,9 @@ laser:                          # 2D laser scanner measuring height (sensor_msgs
   use: auto
   model: beams                  # beams: each beam a ray to the ground plane (exact); mean: the lecture's
                                 # (1/M) sum d_i cos psi_i against -p_z / (cos theta cos phi)
-  rpy_deg: [0.0, -90.0, 0.0]    # mounting of the scanner frame (beam psi along [cos psi, sin psi, 0]);
-                                # the default turns its x axis (psi = 0) straight down
+  rpy_deg: [-90.0, -90.0, 0.0]  # mounting of the scanner frame (beam psi along [cos psi, sin psi, 0]):
+                                # the default turns its x axis (psi = 0) straight down and its y axis
+                                # forward (the scan plane is the body's x-z plane, psi > 0 to the nose)
   psi_max_deg: 30.0             # deg: the beams within this of the scanner's x axis are used
   max_beams: 31                 # at most this many of them per scan, evenly spread
   sigma_m: 0.03                 # m, 1-sigma of a beam

@@ -1,12 +1,14 @@
 """Flight calibration: one graph per flight log with the trajectory, IMU preintegration, bias
-random walks and GPS (antenna lever arm, time offset, receiver bias).
+random walks, GPS (antenna lever arm, time offset, receiver bias) and the aiding sensors the log
+has: barometer, downward range finder, 2D laser scanner, magnetometer.
 
 Accelerometer ``a_m = a + b_a + n_a`` and gyroscope ``ω_m = ω + b_g + n_g`` (after the bench
 calibration ``T K (raw - b)``), each bias a random walk ``ḃ = n_b``; GPS
 ``p_gps(t + δt) = p + R r_gps + b_p + n`` with ``ḃ_p = n_p``. The stages: the measurements in the
 graph's frames (:mod:`.stages.flight_data`), start values from the data
-(:mod:`.stages.flight_init`), the graph and its solve (:mod:`.stages.flight_graph`), the results
-files (:mod:`.stages.flight_results`) and the report (:mod:`.stages.flight_report`). Config:
+(:mod:`.stages.flight_init`), the aiding sensors' samples (:mod:`.stages.flight_sensors`), the
+graph and its solve (:mod:`.stages.flight_graph`), the results files
+(:mod:`.stages.flight_results`) and the report (:mod:`.stages.flight_report`). Config:
 ``configs/flight.yaml`` documents every key.
 """
 
@@ -33,7 +35,13 @@ MODEL_TEXT = (
     "preintegration of the calibrated readings (a_m = a + b_a + n_a, w_m = w + b_g + n_g), the biases random walks "
     "(between-factors). GPS: a fix stamped t measures the antenna at true time t - time_offset, "
     "p_gps = p + R r_gps + b_p + n, with the lever arm r_gps in the body frame and the receiver bias b_p a random "
-    "walk; GPS velocity v_gps = v + R (w x r_gps) + n at the same time. sigma: 1-sigma from the marginal covariance."
+    "walk; GPS velocity v_gps = v + R (w x r_gps) + n at the same time. Aiding sensors where the log has them, each "
+    "sample at its stamp minus its time offset: barometer d_baro = -p_z + b_baro + n (ISA height above the reference "
+    "pressure, b_baro a random walk); downward range finder and 2D laser beams d = (z_g - (p + R r)_z) / (R u)_z, a ray "
+    "from the sensor (lever arm r, direction u in the body) to the ground plane at NED z_g (a random walk), the "
+    "lecture's d = -p_z / (cos theta cos phi) for r = 0, u = e_z, z_g = 0; magnetometer m = R_bm^T R^T m_e + b_m + n "
+    "after the bench calibration T K (raw - b), the field m_e (NED, prior from WMM2025), R_bm the magnetometer's frame "
+    "into the body, b_m the in-flight hard iron (a random walk). sigma: 1-sigma from the marginal covariance."
 )
 FRAMES = ("world NED (north, east, down, metres) from the origin, a geodetic point on WGS84 (the first GPS fix); "
           "body FRD (forward, right, down); quaternions Hamilton [w, x, y, z], body to world; time in seconds on the "
@@ -182,7 +190,7 @@ class RangeConfig(Strict):
 class LaserConfig(Strict):
     use: Auto = "auto"
     model: Literal["beams", "mean"] = "beams"
-    rpy_deg: list[float] = Field(default_factory=lambda: [0.0, -90.0, 0.0], min_length=3, max_length=3)
+    rpy_deg: list[float] = Field(default_factory=lambda: [-90.0, -90.0, 0.0], min_length=3, max_length=3)
     psi_max_deg: float = Field(30.0, gt=0, le=80)
     max_beams: int = Field(31, ge=1)
     sigma_m: float = Field(0.03, gt=0)
@@ -334,6 +342,35 @@ def _fmt(values, sigmas, unit: str, digits: int = 3) -> tuple[str, str]:
             " ".join(f"{s:.{digits}f}" for s in sigmas))
 
 
+def aiding_rows(f: dict) -> list[tuple[str, str, str]]:
+    """Parameter rows of the aiding sensors present (value, 1-sigma); a held value says so."""
+    rows = []
+
+    def held(entry: dict, key: str) -> str:
+        return "" if all(np.atleast_1d(entry[f"{key}_estimated"])) else " (held)"
+
+    if "baro" in f:
+        b = f["baro"]
+        rows.append(("barometer bias start / end", f"{b['bias_start_m']:+.2f} / {b['bias_end_m']:+.2f} m",
+                     f"{b['bias_sigma_m']:.2f} / {b['bias_end_sigma_m']:.2f}"))
+        rows.append(("barometer time offset", f"{b['time_offset_s'] * 1e3:+.0f} ms{held(b, 'time_offset')}",
+                     f"{b['time_offset_sigma_s'] * 1e3:.0f}"))
+    for name, label in (("range", "range finder"), ("laser", "2D laser")):
+        if name in f:
+            e = f[name]
+            rows.append((f"{label} lever arm{held(e, 'lever_arm')}",) + _fmt(e["lever_arm"], e["lever_arm_sigma"], "m"))
+            rows.append((f"{label} time offset", f"{e['time_offset_s'] * 1e3:+.0f} ms{held(e, 'time_offset')}",
+                         f"{e['time_offset_sigma_s'] * 1e3:.0f}"))
+            rows.append((f"ground z under the {label} (NED)", f"{e['offset_m']:+.2f} m", f"{e['offset_sigma_m']:.2f}"))
+    if "mag" in f:
+        m = f["mag"]
+        rows.append(("magnetometer bias at start",) + _fmt(m["b"], m["b_sigma"], m["units"], 4))
+        rows.append(("Earth field (NED)",) + _fmt(m["field_ned"], m["field_sigma"], m["units"], 4))
+        rows.append(("R_body_mag roll pitch yaw" + ("" if m["R_estimated"] else " (held)"),)
+                    + _fmt(m["R_body_mag_rpy_deg"], m["R_sigma_deg"], "deg", 2))
+    return rows
+
+
 def summary(ctx: Context) -> str:
     f = ctx.results["flight"]
     g, imu = f["gps"], f["imu"]
@@ -350,11 +387,22 @@ def summary(ctx: Context) -> str:
     lines = [f"flight: {f['duration_s']:.1f} s, {f['keyframes']} keyframes, {g['fixes']} GPS fixes "
              f"({g['outliers']} outliers), {'converged' if f['converged'] else 'NOT converged'} in "
              f"{f['iterations']} iterations"]
+    rows += aiding_rows(f)
     lines += text_table("parameter", rows, False)
     lines.append("GPS residual RMS (N, E, D): " + " ".join(f"{x:.3f}" for x in g["residual_rms_m"]) + " m")
     for name in ("lever_arm", "time_offset"):
         if f"{name}_note" in g:
             lines.append(f"{name.replace('_', ' ')}: {g[f'{name}_note']}")
+    for name, label in (("baro", "barometer"), ("range", "range finder"), ("laser", "2D laser")):
+        if name in f:
+            e = f[name]
+            lines.append(f"{label} residual RMS {e['residual_rms_m']:.3f} m ({e.get('outliers', 0)} outliers)")
+    if "mag" in f:
+        lines.append("magnetometer residual RMS " + " ".join(f"{x:.4f}" for x in f["mag"]["residual_rms"])
+                     + f" {f['mag']['units']}")
+    for name, rel in (f.get("height_agreement") or {}).items():
+        lines.append(f"{name.replace('_', ' ')}: slope {rel['slope']:.3f}, offset {rel['offset_m']:+.2f} m, residual "
+                     f"RMS {rel['residual_rms_m']:.2f} m")
     ref = f.get("reference")
     if ref:
         lines.append(f"against the autopilot's estimate ({ref['source']}): horizontal RMS {ref['horizontal_rms_m']:.2f} m, "

@@ -41,3 +41,7 @@ def damage(data: bytes, rng, op: int) -> bytes:
     else:
         data[at:at] = rng.randbytes(rng.randint(1, 50))
     return bytes(data)
+
+
+# `calibgraph simulate flight` switches that leave the aiding sensors out: an IMU + GPS flight
+NO_AIDING = [f"{name}.enabled=false" for name in ("baro", "range", "laser", "mag")]

@@ -14,6 +14,7 @@ import yaml
 from calibgraph.geodesy import Origin
 from calibgraph.rotation import log_so3, quat_to_matrix
 from calibgraph.runner import InputSpec, run
+from helpers import NO_AIDING
 from calibgraph.simulate_flight import simulate_flight_from_config
 
 # The estimator told the simulator's noise figures (as a user would from a datasheet or Allan variance).
@@ -22,7 +23,7 @@ MATCHED = ["report.plots=false", "gps.sigma_h_m=0.15", "gps.sigma_v_m=0.3", "gps
 
 def _simulate(root: Path, name: str, *sets: str) -> Path:
     out = root / name
-    simulate_flight_from_config("simulate_flight", out, list(sets))
+    simulate_flight_from_config("simulate_flight", out, NO_AIDING + list(sets))  # IMU + GPS (test_flight_aiding)
     return out
 
 

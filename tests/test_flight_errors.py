@@ -11,13 +11,14 @@ import pytest
 from calibgraph.dataset import Dataset, InputFile, Stream
 from calibgraph.errors import InputError
 from calibgraph.pipelines.stages import flight_data
+from helpers import NO_AIDING
 from calibgraph.simulate_flight import simulate_flight_from_config
 
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("flight_err") / "sim"
-    simulate_flight_from_config("simulate_flight", out, ["duration_s=30", "seed=5"])
+    simulate_flight_from_config("simulate_flight", out, ["duration_s=30", "seed=5"] + NO_AIDING)
     return out
 
 
@@ -55,8 +56,12 @@ def test_vehicle_never_moves(run_calibgraph, sim, tmp_path):
 
 
 def test_prior_errors(run_calibgraph, sim, tmp_path):
-    line = _fails(run_calibgraph, tmp_path, "--input", sim / "session.tlog", "--prior", "mag=x.yaml")
-    assert "takes imu" in line
+    line = _fails(run_calibgraph, tmp_path, "--input", sim / "session.tlog", "--prior", "noise=x.yaml")
+    assert "takes imu, mag" in line
+    cal = tmp_path / "imu_cal.yaml"
+    cal.write_text("accelerometer: {T: [[1, 0, 0], [0, 1, 0], [0, 0, 1]], K: [1, 1, 1], b: [0, 0, 0]}\n")
+    line = _fails(run_calibgraph, tmp_path, "--input", sim / "session.tlog", "--prior", f"mag={cal}")
+    assert "imu_cal.yaml" in line and "not a magnetometer calibration" in line
     line = _fails(run_calibgraph, tmp_path, "--input", sim / "session.tlog", "--prior", f"imu={tmp_path / 'no.yaml'}")
     assert "no.yaml" in line and "not found" in line
     bad = tmp_path / "cal.yaml"

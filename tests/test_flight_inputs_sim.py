@@ -15,12 +15,13 @@ import yaml
 from calibgraph.readers import read_input
 from calibgraph.rotation import log_so3, quat_to_matrix
 from calibgraph.runner import InputSpec, run
+from helpers import NO_AIDING
 from calibgraph.simulate_flight import (load_config, simulate_flight, simulate_flight_from_config, write_bin,
                                         write_tlog)
 
 # The estimator told the simulator's noise figures (as in test_flight.py).
 MATCHED = ["report.plots=false", "gps.sigma_h_m=0.15", "gps.sigma_v_m=0.3", "gps.velocity_sigma=0.05"]
-FLIGHT = ["seed=11", "duration_s=90"]
+FLIGHT = ["seed=11", "duration_s=90"] + NO_AIDING
 
 # A made-up bench calibration, calibrated = T K (raw - b): the raw readings are in SI units but off
 # by 2% scale errors, a small misalignment and a bias of 0.3 m/s^2 and 0.02 rad/s.

@@ -17,11 +17,11 @@ import pytest
 
 from calibgraph.runner import InputSpec, run
 from calibgraph.simulate_flight import simulate_flight_from_config
+from helpers import NO_AIDING
 
 SETS = ["gps.sigma_h_m=0.15", "gps.sigma_v_m=0.3"]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXPECTED = {"flight_track.png", "flight_altitude.png", "flight_biases.png", "flight_gps_residuals.png"}
-NO_AIDING = [f"{name}.enabled=false" for name in ("baro", "range", "laser", "mag")]  # the simulator's switches
 AIDING_PNG = {"flight_heights.png", "flight_height_agreement.png", "flight_aiding_biases.png",
               "flight_mag_residuals.png"}
 AIDING_TITLES = ("Height sensors", "Aiding sensor biases", "Magnetometer", "What each sensor told the graph")

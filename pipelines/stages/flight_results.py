@@ -352,6 +352,8 @@ def aiding_sections(sol: FlightSolution, data: FlightData, st) -> dict:
     if sol.builder is None:
         return {}
     aid, cfg = sol.builder.aid, sol.builder.cfg
+    if all(getattr(aid, name) is None for name in ("baro", "range", "laser", "mag")):
+        return {}
     out: dict = {}
     if aid.baro is not None:
         b = chain(sol, BARO_BIAS)

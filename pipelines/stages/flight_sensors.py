@@ -323,8 +323,12 @@ def wmm_field(lat: float, lon: float, h_m: float, year: float) -> np.ndarray:
 
 
 def prepare_mag(dataset: Dataset, data: FlightData, cfg, prior: Path | None, aid: Aiding) -> None:
+    cal = MagCalibration.load(prior) if prior is not None else None  # a bad file is an error, used or not
     s = _stream(dataset, "mag", cfg.use)
     if s is None:
+        if cal is not None:
+            log.warning("calibgraph: warning: --prior mag=%s unused: %s", prior,
+                        "mag.use is false" if cfg.use is False else "the log has no magnetometer")
         return
     t, m = s.t, s.values[:, :3].astype(float)
     ok = np.isfinite(t) & np.isfinite(m).all(axis=1)
@@ -337,8 +341,7 @@ def prepare_mag(dataset: Dataset, data: FlightData, cfg, prior: Path | None, aid
     if data.body_frame == "FLU":
         m = m @ FLU_TO_FRD
     units, R_bm, source = s.units, np.eye(3), "none (readings as logged; mag.* in their units)"
-    if prior is not None:
-        cal = MagCalibration.load(prior)
+    if cal is not None:
         m = (m - cal.b) @ cal.TK.T
         units, source = cal.units, cal.source
         if cal.R_body_mag is not None:
