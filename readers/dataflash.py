@@ -39,6 +39,11 @@ NKF1                  from the EKF origin; instance: the core ``C``. The origin 
                       lat, lon deg, alt m) goes to ``dataset.metadata["reference_origin"]``
 GRXH+GRXS  gnss_raw   one row per satellite measurement (u-blox RXM-RAWX, GPS_RAW_DATA=1), see
                       :data:`GNSS_RAW_COLUMNS`; all rows of one epoch share its time
+BAT        current    Curr (A, float: the battery's current draw); instance ``Instance`` (or BAT2..);
+                      a battery whose BATTn_MONITOR is 0 (none) or 3 (voltage only) logs no real
+                      current: no stream, and a note
+CURR       current    older logs (before BAT): Curr, A where stored as a float, centi-amperes where
+                      an integer (× 0.01; FMTU's multiplier where the log has one); CUR2: instance 1
 PARM       --         Name, Value: ``dataset.metadata["parameters"]`` (the last value of each)
 =========  =========  ===================================================================
 
@@ -47,6 +52,13 @@ Columns: baro is (pressure Pa, temperature degC); gps is (lat deg, lon deg, alt 
 VE, VD m/s). The body frame is FRD (``dataset.metadata["body_frame"]``). Time is the
 boot clock, TimeUS (µs; TimeMS in very old logs) -> s. Where FMTU gives a multiplier for an
 integer field that its format character does not already scale, it is applied.
+
+The log's date: ``dataset.metadata["utc_start_unix"]`` (UTC, seconds since 1970) from the first
+GPS record (earliest TimeUS over the GPS instances) with a GPS week (``GWk`` > 0): GPS time
+``315964800 + 604800 GWk + GMS / 1000`` less the GPS-UTC leap seconds then in force (18 since
+2017-01-01; 17, 16, 15, 14 before, back to 2006). It is the UTC of that record, whose TimeUS is
+``metadata["utc_start_boot_s"]`` (s), not of the log's first record; ``metadata["utc_start_source"]``
+names the record. Absent when no GPS record has a week (no receiver, or no time from it).
 
 Framing is done here, with pymavlink's format table and ``DFFormat``, rather than by
 ``DFReader_binary``: both of DFReader's indexers stop at the first record of an unknown type
@@ -490,6 +502,51 @@ def _range(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
     return out
 
 
+def _current(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
+    """BAT (Curr, A), or CURR / CUR2 in older logs (Curr: A as float, centi-amperes as integer)."""
+    time_field, t = _time(rec, fmt)
+    current, factor = _column(rec, fmt, "Curr", units, int_default=1e-2)
+    conversion = "none" if factor == 1.0 else f"Curr × {factor:g} -> A"
+    return [RawStream("current", instance, t[rows], current[rows, None], "A", f"{fmt.name}@{time_field}", conversion)
+            for instance, rows in _instances(rec, fmt, ("Instance", "Inst", "I"))]
+
+
+# GPS - UTC (leap seconds) from the date each took effect (unix s): IERS Bulletin C.
+_LEAP_SECONDS = ((1136073600, 14), (1230768000, 15), (1341100800, 16), (1435708800, 17), (1483228800, 18))
+_GPS_EPOCH_UNIX = 315964800  # 1980-01-06 00:00:00 UTC
+
+
+def gps_to_utc(week: float, ms: float) -> float:
+    """UTC (unix s) of GPS week ``week``, ``ms`` milliseconds into it (ArduPilot's GWk, GMS)."""
+    gps = _GPS_EPOCH_UNIX + 604800.0 * week + ms * 1e-3
+    leap = next((n for since, n in reversed(_LEAP_SECONDS) if gps - n >= since), 13)
+    return gps - leap
+
+
+def _utc_start(data: Any, by_name: dict[str, _Format]) -> tuple[float, float, str] | None:
+    """(UTC unix s, boot s, record) of the earliest GPS record (any instance) with a week."""
+    best = None
+    for name, fmt in by_name.items():
+        if _base(name) != "GPS" or not fmt.offsets or not {"GWk", "GMS"} <= set(fmt.columns):
+            continue
+        rec = _records(data, fmt)
+        try:
+            _, t = _time(rec, fmt)
+        except KeyError:
+            continue
+        ok = rec["GWk"].astype(np.int64) > 0
+        for instance, rows in _instances(rec, fmt):
+            sel = np.flatnonzero(ok & rows)
+            if len(sel):
+                i = sel[np.argmin(t[sel])]
+                if best is None or t[i] < best[1]:
+                    best = (i, int(t[i]), rec, f"{fmt.name}[{instance}]")
+    if best is None:
+        return None
+    i, t_us, rec, label = best
+    return gps_to_utc(float(rec["GWk"][i]), float(rec["GMS"][i])), t_us * 1e-6, f"{label}.GWk,GMS"
+
+
 def _attitude(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
     time_field, t = _time(rec, fmt)
     values = np.radians(_triplet(rec, fmt, ("Roll", "Pitch", "Yaw"), units))
@@ -497,9 +554,10 @@ def _attitude(rec: np.ndarray, fmt: _Format, units: _Units) -> list[RawStream]:
 
 
 _HANDLERS = {"IMU": _imu_like, "ACC": _imu_like, "GYR": _imu_like, "MAG": _mag, "BARO": _baro, "BAR": _baro,
-             "GPS": _gps, "RFND": _range, "ATT": _attitude, "XKF1": _reference, "NKF1": _reference}
+             "GPS": _gps, "RFND": _range, "ATT": _attitude, "XKF1": _reference, "NKF1": _reference,
+             "BAT": _current, "CURR": _current, "CUR": _current}
 _SENSOR_ORDER = {"accel": 0, "gyro": 1, "mag": 2, "baro": 3, "range": 4, "gps": 5, "gps_vel": 6, "gnss_raw": 7,
-                 "attitude": 8, "reference": 9}
+                 "attitude": 8, "reference": 9, "current": 10}
 
 
 def _batches(heads: np.ndarray, head_offsets: np.ndarray, data: np.ndarray, data_offsets: np.ndarray,
@@ -599,6 +657,20 @@ def _parameters(data: Any, fmt: _Format | None) -> tuple[dict[str, float], int]:
     return params, changed
 
 
+_NO_CURRENT = {0: "0 (none)", 3: "3 (analog voltage only)"}  # BATT_MONITOR values that measure no current
+
+
+def _current_known(raw: RawStream, params: dict[str, float], notes: list[str], path: Path) -> bool:
+    """False (and a note) for a battery whose BATTn_MONITOR says it measures no current."""
+    name = "BATT_MONITOR" if raw.instance == 0 else f"BATT{raw.instance + 1}_MONITOR"
+    monitor = params.get(name)
+    if monitor is None or int(monitor) not in _NO_CURRENT:
+        return True
+    notes.append(f"{path}: current[{raw.instance}] from {raw.source}: skipped: {name} is {_NO_CURRENT[int(monitor)]}, "
+                 "so its Curr is not a measured current")
+    return False
+
+
 def _read(path: Path, data: Any) -> Dataset:
     index = _index(data, path.name)
     # The last definition of each name wins (a log redefines a type only after a firmware change).
@@ -641,6 +713,7 @@ def _read(path: Path, data: Any) -> Dataset:
         except (KeyError, ValueError) as exc:
             notes.append(f"{path}: GRXH/GRXS have an unexpected layout (missing {exc}); raw GNSS skipped")
     params, changed = _parameters(data, by_name.get("PARM"))
+    raws = [raw for raw in raws if raw.sensor != "current" or _current_known(raw, params, notes, path)]
 
     streams = [s for s in (clean(path, raw, notes) for raw in raws) if s is not None]
     # IMU (what the autopilot used) first, then the per-sensor ACC/GYR, then the raw batches.
@@ -666,6 +739,9 @@ def _read(path: Path, data: Any) -> Dataset:
         {"format": FORMAT, "dropped": index.bad_stretches, "parameters": params, "body_frame": "FRD"})
     if origin is not None:
         dataset.metadata["reference_origin"] = origin
+    utc = _utc_start(data, by_name)
+    if utc is not None:
+        dataset.metadata.update(utc_start_unix=utc[0], utc_start_boot_s=utc[1], utc_start_source=utc[2])
     return dataset
 
 

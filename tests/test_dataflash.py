@@ -128,6 +128,101 @@ def test_raw_gnss_rows(sensors) -> None:
     assert first["week"] == 2200 and first["leapS s"] == 18
 
 
+def _gps_utc(week: int, ms: int, leap: int = 18) -> float:
+    """GPS week and ms of the week to UTC unix seconds, by the calendar (not the reader's constants)."""
+    import datetime as dt
+
+    gps = dt.datetime(1980, 1, 6, tzinfo=dt.timezone.utc) + dt.timedelta(weeks=week, milliseconds=ms)
+    return (gps - dt.timedelta(seconds=leap)).timestamp()
+
+
+# ArduPilot's BAT (AP_BattMonitor/LogStructure.h) and Copter 3.3's CURR (centi-amperes in an int16).
+BAT = ("QBfffffcf", "TimeUS,Instance,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res", "s#vvAiJOw", "F-000!/?0")
+OLD_CURR = ("Qhhhhfh", "TimeUS,Thr,Volt,Curr,Vcc,CurrTot,Volt2", "", "")
+
+
+def test_sensors_log_date_from_the_first_gps_week(sensors) -> None:
+    """The first GPS record (no fix yet, but a week) dates the log: GWk 2200, GMS 1000."""
+    import datetime as dt
+
+    _, ds, truth = sensors
+    assert ds.metadata["utc_start_unix"] == pytest.approx(_gps_utc(2200, 1000), abs=1e-6)
+    assert ds.metadata["utc_start_boot_s"] == truth["t_us"][0] * 1e-6
+    assert ds.metadata["utc_start_source"] == "GPS[0].GWk,GMS"
+    start = dt.datetime.fromtimestamp(ds.metadata["utc_start_unix"], tz=dt.timezone.utc)
+    assert start.date() == dt.date(2022, 3, 5)  # GPS week 2200 starts 2022-03-06 00:00 GPS = 03-05 23:59:42 UTC
+
+
+def test_battery_current_and_gps_date(tmp_path: Path) -> None:
+    """BAT Curr (A) per battery instance as ``current``; the date from the first GPS record with a
+    week (the receiver's first records, week 0, have none), as pymavlink's DFReader converts it."""
+    import datetime as dt
+
+    from pymavlink.DFReader import DFReaderClock
+
+    formats = {**DATAFLASH_FORMATS, "BAT": BAT}
+    msgs, week, tow_ms = [], 2263, 302_400_000  # 2023-05-24 12:00 GPS
+    for i in range(40):
+        t = 2_000_000 + 100_000 * i
+        amps = 5.0 + 30.0 * np.sin(i / 6.0) ** 2
+        msgs.append(("BAT", (t, 0, 16.2, 16.4, amps, 0.1 * i, 0.0, 25.0, 0.01)))
+        msgs.append(("BAT", (t + 50, 1, 12.0, 12.1, amps / 4, 0.0, 0.0, 25.0, 0.02)))
+        if i % 5 == 0:
+            wk, ms = (0, 0) if i < 10 else (week, tow_ms + 100 * i)
+            msgs.append(("GPS", (t + 10, 0, 1 if i < 10 else 3, ms, wk, 9, 1.1, 47.1, 8.5, 420.0, 0, 0, 0, 0, 1)))
+    path = tmp_path / "bat.bin"
+    write_dataflash(path, msgs, formats=formats)
+    ds = read_dataflash(path)
+    cur0, cur1 = ds.get("current", 0), ds.get("current", 1)
+    assert (cur0.units, cur0.source, cur0.conversion, cur0.values.shape) == ("A", "BAT@TimeUS", "none", (40, 1))
+    amps = 5.0 + 30.0 * np.sin(np.arange(40) / 6.0) ** 2
+    np.testing.assert_array_equal(cur0.values[:, 0], _f32(amps))
+    np.testing.assert_array_equal(cur1.values[:, 0], _f32(amps / 4))
+    np.testing.assert_array_equal(cur0.t, (2_000_000 + 100_000 * np.arange(40)) * 1e-6)
+    first_t = 2_000_000 + 100_000 * 10 + 10  # the first GPS record with a week: i = 10
+    assert ds.metadata["utc_start_unix"] == pytest.approx(_gps_utc(week, tow_ms + 1000), abs=1e-6)
+    assert ds.metadata["utc_start_boot_s"] == first_t * 1e-6
+    assert ds.metadata["utc_start_unix"] == pytest.approx(DFReaderClock()._gpsTimeToTime(week, tow_ms + 1000), abs=1e-6)
+    start = dt.datetime.fromtimestamp(ds.metadata["utc_start_unix"], tz=dt.timezone.utc)
+    assert (start.date(), start.hour, start.minute) == (dt.date(2023, 5, 24), 11, 59)  # 12:00:01 GPS - 18 s
+
+
+def test_old_curr_in_centiamperes(tmp_path: Path) -> None:
+    """Copter 3.3's CURR stored Curr as int16 centi-amperes, with no FMTU: × 0.01 -> A."""
+    formats = {**DATAFLASH_FORMATS, "CURR": OLD_CURR}
+    msgs = [("CURR", (1_000_000 + 100_000 * i, 300, 1620, 1234 + i, 5000, 0.0, 0)) for i in range(5)]
+    msgs.append(("BARO", (1_000_000, 0, 12.5, 101325.0, 25.0, 0.0, 1000, 0.0, 25.0, 1)))
+    path = tmp_path / "curr.bin"
+    write_dataflash(path, msgs, formats=formats, units=False)
+    ds = read_dataflash(path)
+    cur = ds.get("current")
+    assert cur.source == "CURR@TimeUS" and cur.conversion == "Curr × 0.01 -> A" and cur.instance == 0
+    np.testing.assert_allclose(cur.values[:, 0], (1234 + np.arange(5)) * 0.01, rtol=0, atol=1e-12)
+    assert "utc_start_unix" not in ds.metadata  # no GPS record: no date
+
+
+def test_voltage_only_battery_gives_no_current(tmp_path: Path) -> None:
+    """BATT_MONITOR 3 (analog voltage only): BAT's Curr is not measured; no stream, and a note."""
+    formats = {**DATAFLASH_FORMATS, "BAT": BAT}
+    msgs = [("PARM", (0, "BATT_MONITOR", 3.0, 0.0)), ("PARM", (0, "BATT2_MONITOR", 4.0, 0.0))]
+    msgs += [("BAT", (1000 * (i + 1), inst, 16.0, 16.0, 0.0 if inst == 0 else 7.5, 0.0, 0.0, 25.0, 0.0))
+             for i in range(4) for inst in (0, 1)]
+    path = tmp_path / "volt.bin"
+    write_dataflash(path, msgs, formats=formats)
+    ds = read_dataflash(path)
+    assert [s.instance for s in ds.streams if s.sensor == "current"] == [1]
+    np.testing.assert_array_equal(ds.get("current", 1).values[:, 0], [7.5] * 4)
+    assert any("current[0]" in n and "BATT_MONITOR is 3 (analog voltage only)" in n for n in ds.notes)
+
+
+def test_gps_to_utc_leap_seconds() -> None:
+    from calibgraph.readers.dataflash import gps_to_utc
+
+    assert gps_to_utc(2200, 1000) == pytest.approx(_gps_utc(2200, 1000, 18), abs=1e-6)
+    assert gps_to_utc(1880, 0) == pytest.approx(_gps_utc(1880, 0, 17), abs=1e-6)  # January 2016
+    assert gps_to_utc(1700, 0) == pytest.approx(_gps_utc(1700, 0, 16), abs=1e-6)  # August 2012
+
+
 def test_parameters(sensors) -> None:
     path, ds, _ = sensors
     assert ds.metadata["parameters"] == {"INS_ACCOFFS_X": 0.25, "COMPASS_OFS_X": -12.0}
