@@ -32,7 +32,17 @@ sending system/component:
   where ``fix_type`` >= 3 and both are known (not UINT16_MAX);
 - GLOBAL_POSITION_INT: position (lat deg, lon deg, alt m above MSL), the autopilot's fused estimate
   (not a receiver fix, hence not "gps");
-- ATTITUDE: attitude (roll, pitch, yaw rad).
+- ATTITUDE: attitude (roll, pitch, yaw rad);
+- BATTERY_STATUS (instance: ``id``), SYS_STATUS (instance 0: the autopilot's main battery): current
+  (A) from ``current_battery`` (cA × 0.01; -1, not measured, dropped with a count). Neither message
+  has a time field: a sample's time is its record's timestamp put on the sender's boot clock by
+  the last message with ``time_boot_ms`` from the same system and component before it (ATTITUDE,
+  SCALED_PRESSURE, ... : its time_boot_ms plus the records' time since); samples before any such
+  message are dropped, with a count. The ground station's receive times jitter by the link's
+  latency (tens of ms), nothing to a battery current.
+
+The log's date: ``dataset.metadata["utc_start_unix"]`` is the first valid record's timestamp
+(UNIX s: the ground station's clock when it received it), ``metadata["utc_start_source"]`` says so.
 
 Packets lost on the link show as gaps in each sender's MAVLink sequence number; they are counted
 (``dataset.metadata["dropped"]``) and noted. The body frame is FRD (``dataset.metadata["body_frame"]``).
@@ -131,6 +141,7 @@ class _Other:
     # (min field, max field): samples whose first field lies outside are dropped (where max > 0)
     bounds: tuple[str, str] | None = None
     orientation_field: str | None = None  # MAV_SENSOR_ORIENTATION, named in the conversion
+    # time_field "": the message has none; its record's time on the sender's boot clock (see _add_other)
 
 
 _PRESSURE = _Other("baro", 0, "time_boot_ms", 1e-3, ("press_abs", "temperature"), (100.0, 0.01), "Pa, degC",
@@ -164,6 +175,9 @@ _GPS = _Other("gps", 0, "time_usec", 1e-6, ("lat", "lon", "alt", "h_acc", "v_acc
               valid_field="fix_type", valid_min=2, post=_gps_fix, required=3)
 _GPS_VEL = _Other("gps_vel", 0, "time_usec", 1e-6, ("vel", "cog"), (), "", "", valid_field="fix_type", valid_min=3,
                   post=_gps_velocity, required=2)
+_CURRENT = _Other("current", None, "", 1e-6, ("current_battery",), (0.01,), "A",
+                  "current_battery cA × 0.01 -> A; time: the record's, on the sender's boot clock (its last "
+                  "time_boot_ms message before)", valid_field="current_battery", valid_min=-32768, invalid_value=-1)
 _OTHERS: dict[str, tuple[_Other, ...]] = {
     "SCALED_PRESSURE": (_PRESSURE,),
     "SCALED_PRESSURE2": (replace(_PRESSURE, instance=1),),
@@ -178,6 +192,8 @@ _OTHERS: dict[str, tuple[_Other, ...]] = {
                                    "lat, lon 1e-7 deg × 1e-7 -> deg; alt mm × 1e-3 -> m (fused estimate)"),),
     "ATTITUDE": (_Other("attitude", 0, "time_boot_ms", 1e-3, ("roll", "pitch", "yaw"), (1.0, 1.0, 1.0), "rad",
                         "none"),),
+    "BATTERY_STATUS": (_CURRENT,),
+    "SYS_STATUS": (replace(_CURRENT, instance=0),),
 }
 
 
@@ -246,6 +262,10 @@ class _Scan:
     bad_stretches: int = 0  # places where bytes were not a valid record (junk or corrupt packet)
     bad_bytes: int = 0
     truncated_bytes: int = 0  # an incomplete record at the end of the file
+    first_record_us: int | None = None  # the first valid record's timestamp (UNIX µs)
+    # (sysid, compid) -> (record µs, boot s) of the sender's last message with time_boot_ms
+    boot_anchor: dict[tuple[int, int], tuple[int, float]] = field(default_factory=dict)
+    unanchored: Counter[tuple[str, int, int]] = field(default_factory=Counter)  # untimed, before any anchor
 
 
 class _Framer:
@@ -342,6 +362,9 @@ def _scan(data: bytes, label: str = "tlog") -> _Scan:
             pos = nxt
             continue
         _count_sequence(scan, data, pos + 8)
+        record_us = struct.unpack_from(">Q", data, pos)[0]
+        if scan.first_record_us is None:
+            scan.first_record_us = record_us
         if msg is True:
             name = names.get(msgid)
             if name is None:
@@ -349,9 +372,9 @@ def _scan(data: bytes, label: str = "tlog") -> _Scan:
                 name = names[msgid] = kind.msgname if kind is not None else f"UNKNOWN_{msgid}"
             scan.found[name] += 1
         elif msg.get_type() in _KINDS:
-            _add_imu(scan, msg)
+            _add_imu(scan, msg, record_us)
         else:
-            _add_other(scan, msg)
+            _add_other(scan, msg, record_us)
         pos = end
     if pos < len(data):
         scan.truncated_bytes = len(data) - pos
@@ -370,22 +393,35 @@ def _count_sequence(scan: _Scan, data: bytes, at: int) -> None:
     scan.last_seq[sender] = seq
 
 
-def _add_other(scan: _Scan, msg: Any) -> None:
+def _add_other(scan: _Scan, msg: Any, record_us: int) -> None:
     name = msg.get_type()
     kind = _OTHERS[name][0]  # the streams of one message share its time and instance
     scan.found[name] += 1
+    sender = (msg.get_srcSystem(), msg.get_srcComponent())
+    if kind.time_field == "time_boot_ms":
+        scan.boot_anchor[sender] = (record_us, msg.time_boot_ms * 1e-3)
+    if kind.time_field:
+        t = getattr(msg, kind.time_field) * kind.time_scale
+    else:  # no time in the message: the record's, carried from the sender's last boot time
+        anchor = scan.boot_anchor.get(sender)
+        if anchor is None:
+            scan.unanchored[(name, *sender)] += 1
+            return
+        t = anchor[1] + (record_us - anchor[0]) * kind.time_scale
     instance = kind.instance if kind.instance is not None else int(msg.id)
-    key = (name, instance, msg.get_srcSystem(), msg.get_srcComponent())
+    key = (name, instance, *sender)
     if key not in scan.other_times:
         scan.other_times[key], scan.other_rows[key] = array("d"), array("d")
-    scan.other_times[key].append(getattr(msg, kind.time_field) * kind.time_scale)
+    scan.other_times[key].append(t)
     scan.other_rows[key].extend([getattr(msg, f) for f in _message_fields(name)])
 
 
-def _add_imu(scan: _Scan, msg: Any) -> None:
+def _add_imu(scan: _Scan, msg: Any, record_us: int) -> None:
     name = msg.get_type()
     kind = _KINDS[name]
     scan.found[name] += 1
+    if kind.time_field == "time_boot_ms":
+        scan.boot_anchor[(msg.get_srcSystem(), msg.get_srcComponent())] = (record_us, msg.time_boot_ms * 1e-3)
     if kind.instance is not None:
         instance = kind.instance
     else:  # the class attribute ``id`` is the message id; only the field is the instance
@@ -477,6 +513,8 @@ def _other_streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
                 if (~valid).any():
                     if kind.valid_field == "fix_type":
                         what = "without a fix" if kind.valid_min <= 2 else "without a 3D fix"
+                    elif kind.sensor == "current":
+                        what = f"with {kind.valid_field} -1 (not measured)"
                     else:
                         what = f"with {kind.valid_field} unknown"
                     notes.append(f"{path}: {label}: dropped {int((~valid).sum())} samples {what}")
@@ -508,8 +546,9 @@ def _other_streams(path: Path, scan: _Scan, notes: list[str]) -> list[Stream]:
                 continue
             dropped = int(len(t) - keep.sum())
             if dropped:
-                notes.append(f"{path}: {label}: dropped {dropped} of {len(t)} samples whose {kind.time_field} did "
-                             "not increase or whose value was not finite (or not known)")
+                notes.append(f"{path}: {label}: dropped {dropped} of {len(t)} samples whose "
+                             f"{kind.time_field or 'time'} did not increase or whose value was not finite (or not "
+                             "known)")
             streams.append(Stream(kind.sensor, instance, t[keep], values[keep], units, source, path, conversion))
     return streams
 
@@ -569,10 +608,17 @@ def read_tlog(path: Path) -> Dataset:
         worst = ", ".join(f"sys {s} comp {c}: {n}" for (s, c), n in scan.lost.most_common(3))
         notes.append(f"{path}: {lost} packet(s) missing from the MAVLink sequence numbers ({worst}): lost on the "
                      "link or corrupt")
+    for (name, sysid, compid), count in sorted(scan.unanchored.items()):
+        notes.append(f"{path}: current from {name} [sys {sysid} comp {compid}]: dropped {count} sample(s) with no "
+                     "earlier message with time_boot_ms from that sender to put them on its boot clock (the message "
+                     "has no time of its own)")
     streams = _streams(path, scan, notes) + _other_streams(path, scan, notes)
     dataset = Dataset(streams=streams, inputs=[InputFile.of(path, "tlog")], notes=notes)
     dataset.__dict__.setdefault("metadata", {}).update(  # until Dataset has a ``metadata`` field
         {"format": "tlog", "dropped": lost, "senders": sorted(scan.last_seq), "body_frame": "FRD"})
+    if scan.first_record_us is not None:
+        dataset.metadata["utc_start_unix"] = scan.first_record_us * 1e-6
+        dataset.metadata["utc_start_source"] = "the first record's timestamp (the ground station's clock)"
     return dataset
 
 

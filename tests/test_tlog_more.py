@@ -102,6 +102,56 @@ def test_global_position_and_attitude(tmp_path: Path) -> None:
     np.testing.assert_allclose(att.values[1], np.float32([0.1, -0.2, 2.99]).astype(float))
 
 
+def test_battery_current_on_the_boot_clock_and_the_log_date(tmp_path: Path) -> None:
+    """BATTERY_STATUS and SYS_STATUS current_battery (cA) as ``current`` (A). Neither has a time: a
+    sample is its record's time carried from the sender's last ATTITUDE (time_boot_ms); one before
+    any ATTITUDE is dropped, as are a ground station's (it sends no time_boot_ms); -1 (not measured)
+    dropped. The log's date is the first record's timestamp."""
+    import datetime as dt
+
+    vehicle, gcs = new_mav(1, 1), new_mav(255, 190)
+    records = []
+
+    def add(unix_s, mav, msg):
+        records.append((unix_s, msg.pack(mav)))
+        mav.seq = (mav.seq + 1) % 256
+
+    amps = 12.0 + 10.0 * np.sin(np.arange(20) / 3.0)
+    cells = [4100] * 4 + [65535] * 6
+    add(START - 0.5, vehicle, vehicle.battery_status_encode(0, 0, 0, 2500, cells, 999, 0, 0, 80))  # before ATTITUDE
+    for i in range(20):
+        t_ms = 5000 + 100 * i
+        unix = START + 0.123 + t_ms / 1000  # the ground station's clock: boot 0 at START + 0.123
+        add(unix, vehicle, vehicle.attitude_encode(t_ms, 0, 0, 0, 0, 0, 0))
+        add(unix + 0.040, vehicle, vehicle.battery_status_encode(0, 0, 0, 2500, cells, int(round(amps[i] * 100)), 0, 0,
+                                                                 80))
+        add(unix + 0.045, vehicle, vehicle.battery_status_encode(1, 0, 0, 2500, cells, -1 if i < 5 else 250, 0, 0,
+                                                                 80))
+        add(unix + 0.060, vehicle, vehicle.sys_status_encode(0, 0, 0, 0, 16200, int(round(amps[i] * 100)), 80, 0, 0,
+                                                             0, 0, 0, 0))
+        add(unix + 0.070, gcs, gcs.sys_status_encode(0, 0, 0, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0))
+    path = tmp_path / "battery.tlog"
+    write_tlog(path, records)
+    ds = read_tlog(path)
+    currents = [(s.source, s.instance) for s in ds.streams if s.sensor == "current"]
+    assert currents == [("BATTERY_STATUS", 0), ("BATTERY_STATUS", 1), ("SYS_STATUS", 0)]
+    battery = ds.get("current", 0)
+    assert battery.units == "A" and battery.count == 20 and "cA × 0.01 -> A" in battery.conversion
+    np.testing.assert_allclose(battery.values[:, 0], np.round(amps * 100) / 100, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(battery.t, 5.0 + 0.1 * np.arange(20) + 0.040, rtol=0, atol=1e-6)  # boot clock
+    np.testing.assert_allclose(ds.get("current", 1).values[:, 0], [2.5] * 15)
+    sys_status = next(s for s in ds.streams if s.source == "SYS_STATUS")
+    np.testing.assert_allclose(sys_status.t, 5.0 + 0.1 * np.arange(20) + 0.060, rtol=0, atol=1e-6)
+    assert any("current from BATTERY_STATUS [sys 1 comp 1]: dropped 1 sample(s) with no earlier message with "
+               "time_boot_ms" in n for n in ds.notes)
+    assert any("current from SYS_STATUS [sys 255 comp 190]: dropped 20 sample(s)" in n for n in ds.notes)
+    assert any("current[1] from BATTERY_STATUS: dropped 5 samples with current_battery -1 (not measured)" in n
+               for n in ds.notes)
+    assert ds.metadata["utc_start_unix"] == pytest.approx(START - 0.5, abs=1e-6)
+    assert "first record" in ds.metadata["utc_start_source"]
+    assert dt.datetime.fromtimestamp(ds.metadata["utc_start_unix"], tz=dt.timezone.utc).date() == dt.date(2023, 11, 14)
+
+
 def test_systems_kept_apart(tmp_path: Path) -> None:
     mavs = {1: new_mav(1, 1), 2: new_mav(2, 1)}
     records = []
