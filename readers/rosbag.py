@@ -55,6 +55,11 @@ message's own, REP 103's FLU for ROS (``dataset.metadata["body_frame"]`` = "FLU"
 not converted; the wheel odometry and GPS velocity are (to FRD and NED). Time is ``header.stamp`` (seconds,
 float64); a topic whose stamps are zero uses the bag's receive time instead, and ``source`` says
 which. Samples are sorted by time and repeated stamps dropped, with a note.
+
+The log's date: ``dataset.metadata["utc_start_unix"]`` is the earliest ``header.stamp`` (s) of the
+streams timed by it, where it looks like UNIX time (after 2001-09-09, 1e9 s, and before 2100): a
+driver stamping with the wall clock. Simulated time (Gazebo's, from 0) or receive times give none.
+``metadata["utc_start_source"]`` names the topic.
 """
 
 from __future__ import annotations
@@ -81,6 +86,7 @@ _HINTS = {  # what to do about a storage file that cannot be read, by its suffix
 }
 _HINT_FOLDER = "check that the bag folder is complete (metadata.yaml and every storage file it lists)"
 _TIME_SOURCES = ("auto", "header", "receive")
+_UNIX_MIN_S, _UNIX_MAX_S = 1e9, 4_102_444_800.0  # header stamps between these are UNIX time (2001 .. 2100)
 
 
 @dataclass(frozen=True)
@@ -517,10 +523,16 @@ def read_rosbag(path: Path, options: RosbagOptions = RosbagOptions()) -> Dataset
         why = "; ".join(n.removeprefix(f"{path}: ") for n in notes) or "the topics are empty"
         raise InputError(path, f"its readable topics hold no usable message ({why})",
                          hint="record the sensor topics again")
+    metadata: dict[str, Any] = {"format": FORMAT, "body_frame": "FLU"}
+    dated = [(float(s.t[0]), s.source.split(" (")[0]) for s in streams
+             if s.count and s.source.endswith("time: header.stamp)") and _UNIX_MIN_S < s.t[0] < _UNIX_MAX_S]
+    if dated:
+        first, topic = min(dated)
+        metadata.update(utc_start_unix=first, utc_start_source=f"{topic} header.stamp")
     if options.sensor is not None:
         streams = [s for s in streams if s.sensor == options.sensor]
     inputs = [InputFile.of(f, "rosbag") for f in _bag_files(root)]
-    return Dataset(streams=streams, inputs=inputs, notes=notes, metadata={"format": FORMAT, "body_frame": "FLU"})
+    return Dataset(streams=streams, inputs=inputs, notes=notes, metadata=metadata)
 
 
 # -- images -------------------------------------------------------------------------------------

@@ -349,6 +349,38 @@ def test_out_of_order_and_repeated_stamps(tmp_path: Path) -> None:
     assert "out of order by header.stamp; sorted" in notes and "dropped 1 messages repeating" in notes
 
 
+def test_log_date_from_unix_header_stamps(bag) -> None:
+    """The earliest header.stamp that looks like UNIX time dates the bag: T0, 2023-11-14 UTC."""
+    import datetime as dt
+
+    _, path = bag
+    ds = read_rosbag(path)
+    assert ds.metadata["utc_start_unix"] == T0 * 1e-9
+    assert ds.metadata["utc_start_source"] == "/baro header.stamp"  # of the topics stamped T0, the first by name
+    assert dt.datetime.fromtimestamp(ds.metadata["utc_start_unix"], tz=dt.timezone.utc).date() == dt.date(2023, 11, 14)
+
+
+def test_simulated_time_gives_no_date(tmp_path: Path) -> None:
+    """Gazebo's clock starts at 0: stamps of seconds are not a date (nor are receive times)."""
+    b = Builder(TS1, True)
+    sim = [5_000_000_000 + i * 100_000_000 for i in range(5)]
+    content = [Topic("/baro", "sensor_msgs/msg/FluidPressure", [(T0 + i, b.pressure(ns, 1000.0)) for i, ns in
+                                                                enumerate(sim)]),
+               Topic("/imu_unstamped", "sensor_msgs/msg/Imu", [(T0 + i, b.imu(0, (0, 0, 9.8), (0, 0, 0)))
+                                                               for i in range(5)])]
+    ds = read_rosbag(write_ros1(tmp_path / "sim.bag", content))
+    assert ds.get("baro").t[0] == 5.0 and "receive time" in ds.get("accel").source
+    assert "utc_start_unix" not in ds.metadata
+
+
+def test_real_husky_bag_date() -> None:
+    import datetime as dt
+
+    ds = read_rosbag(Path(__file__).resolve().parent / "data" / "ros_husky_navsat" / "test1.bag")
+    start = dt.datetime.fromtimestamp(ds.metadata["utc_start_unix"], tz=dt.timezone.utc)
+    assert start.date() == dt.date(2015, 5, 21) and ds.metadata["utc_start_source"] == "/imu/data header.stamp"
+
+
 def test_no_readable_topic(tmp_path: Path) -> None:
     b = Builder(TS1, True)
     path = write_ros1(tmp_path / "chat.bag", [Topic("/chatter", "std_msgs/msg/String", [(T0, b.string("x"))])])
