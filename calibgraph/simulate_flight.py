@@ -1,5 +1,6 @@
 """A simulated multicopter flight with known truth: IMU and GPS (lever arm, latency, bias, outliers),
-barometer, downward range finder, 2D laser scanner and magnetometer.
+barometer, downward range finder, 2D laser scanner, magnetometer (with the motors' current
+interference) and battery current.
 
 This is the reference the flight estimator is tested against, so its physics is written here on
 its own: nothing from the estimator (calibgraph.factors, graph, GTSAM preintegration) is used.
@@ -51,9 +52,10 @@ ellipsoidal height.
 
 The other sensors each have their own clock: ``rate_hz`` on a grid with a random phase (barometer and
 range finder stamps whole ms, as MAVLink's ``time_boot_ms`` carries them; laser and magnetometer
-whole µs), kept where the stamp t and the measured instant tau = t - dt (dt = the sensor's
-``time_offset_s``) lie in the flight. Each draws from its own random stream (SeedSequence children
-4-7, after the four above, so adding them changed none of the IMU's and GPS's numbers). Mounting
+whole µs; battery whole ms), kept where the stamp t and the measured instant tau = t - dt (dt = the
+sensor's ``time_offset_s``; the battery has none) lie in the flight. Each draws from its own random
+stream (SeedSequence children 4-7, after the four above, so adding them changed none of the IMU's
+and GPS's numbers; the battery's is child 8, after those). Mounting
 rotations are ``rpy_deg`` (roll, pitch, yaw), sensor frame to body, ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
 
 Barometer (at the IMU): the ISA troposphere ``P = P0 (1 - L h / T0)^(g0 M / (R L))`` (P0 101325 Pa,
@@ -82,9 +84,21 @@ return), -inf below min_m. The default ``rpy_deg`` [-90, -90, 0] gives ``R_bl = 
 body's forward (psi > 0 towards the nose), its z the body's right: the scan plane is the body's x-z
 plane.
 
-Magnetometer: ``m = R_bm^T R(tau)^T m_e + b(t) + n``, rounded to ``lsb``; m_e = ``field_ned_gauss``,
-``b`` the hard iron in the magnetometer frame (a random walk from ``bias_start``); a share
-``nan_fraction`` of the samples is NaN (as drivers that publish NaN between updates).
+Battery current (the vehicle's, A): ``I(t) = idle_a + k(t) hover_a (|f(t)| / g)^1.5``, ``f = a_w - g_w``
+the specific force (|f| = g in hover and at rest), ``k = 0`` before the take-off starts (t < t0: on
+the ground with the motors off, only the avionics' ``idle_a``) and 1 from t0 on. The exponent is
+momentum theory's: a rotor's power goes as its thrust^1.5, and at a constant battery voltage the
+current as the power; so ``hover_a`` is the motors' draw at hover, on top of ``idle_a``, and the
+current follows the manoeuvres (more in a climb or a hard turn, less in a descent). ``I`` is the
+truth (analytic, at any time); the battery sensor reads ``q(I(t) + n)`` at its stamps (n white,
+``sigma_a``; rounded to ``lsb_a``; clipped at 0).
+
+Magnetometer: ``m = R_bm^T R(tau)^T m_e + b(t) + c I(tau) + n``, rounded to ``lsb``; m_e =
+``field_ned_gauss``, ``b`` the hard iron in the magnetometer frame (a random walk from
+``bias_start``), ``c`` = ``motor_c`` (gauss per ampere, magnetometer frame) the field of the power
+wiring and motors, proportional to the true current I at the measured instant tau = t - dt (the
+motors draw it whether or not the battery sensor is enabled: ``motor_c`` [0, 0, 0] for none); a
+share ``nan_fraction`` of the samples is NaN (as drivers that publish NaN between updates).
 """
 
 from __future__ import annotations
@@ -104,7 +118,7 @@ from calibgraph.output import atomic_directory, dump_yaml
 LOG_START_UNIX = 1.7e9  # s: tlog record times, ROS header stamps and the bin's GPS week/time are this + t
 ALIAS = "simulate_flight"  # the packaged config `calibgraph simulate flight` names
 TRUTH_CSV_HEADER = ("t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,bax,bay,baz,bgx,bgy,bgz,gps_bn,gps_be,gps_bd,"
-                    "baro_bias,bmx,bmy,bmz")
+                    "baro_bias,bmx,bmy,bmz,current")
 GPS_BIAS_KNOT_HZ = 100.0
 _GAUSS_NODES = 5  # Gauss-Legendre nodes per IMU interval for the averages (exact to degree 9)
 
@@ -214,6 +228,20 @@ class FlightMagConfig(Strict):
     time_offset_s: float = Field(0.0, ge=-1.0, le=1.0)
     nan_fraction: float = Field(0.0, ge=0, le=0.5)
     lsb: float = Field(0.0015, ge=0, description="gauss; 0 = no quantisation")
+    motor_c: Vec3 = Field((0.0006, -0.0004, 0.0010),
+                          description="gauss per ampere, magnetometer frame: the reading adds motor_c * I(t - "
+                                      "time_offset_s), I the true battery current; [0, 0, 0] = no interference")
+
+
+class FlightBatteryConfig(Strict):
+    enabled: bool = True
+    rate_hz: float = Field(10.0, gt=0, le=1000)
+    idle_a: float = Field(1.0, ge=0, le=1000, description="A, the avionics' draw: all of it before the take-off "
+                                                            "(motors off), the constant part in flight")
+    hover_a: float = Field(20.0, ge=0, le=1000, description="A, the motors' draw at hover (|f| = g), on top of idle_a; "
+                                                              "in flight they draw hover_a (|f| / g)^1.5")
+    sigma_a: float = Field(0.3, ge=0, description="A, white noise on the reading")
+    lsb_a: float = Field(0.01, ge=0, description="A; 0 = no quantisation (MAVLink's current_battery is in cA)")
 
 
 class OriginConfig(Strict):
@@ -244,6 +272,7 @@ class FlightSimulateConfig(Strict):
     range: FlightRangeConfig = Field(default_factory=FlightRangeConfig)
     laser: FlightLaserConfig = Field(default_factory=FlightLaserConfig)
     mag: FlightMagConfig = Field(default_factory=FlightMagConfig)
+    battery: FlightBatteryConfig = Field(default_factory=FlightBatteryConfig)
     outputs: list[Literal["tlog", "bag", "bin"]] = Field(default_factory=lambda: ["tlog", "bag"])
 
     @model_validator(mode="after")
@@ -648,6 +677,15 @@ def cast_rays(origin: np.ndarray, direction: np.ndarray, ground_z: float, boxes:
     return dist, what
 
 
+def true_current(path: FlightPath, c: FlightBatteryConfig, t: np.ndarray) -> np.ndarray:
+    """The battery current I(t) (A): ``idle_a``, plus from the take-off's start (t >= t0; before it
+    the motors are off) the motors' ``hover_a (|f| / g)^1.5``, f = a_w - g_w the specific force."""
+    t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    a = path.position_derivatives(t)[2]
+    thrust = np.linalg.norm(a - np.array([0.0, 0.0, path.gravity]), axis=1) / path.gravity  # |f| / g
+    return c.idle_a + np.where(t >= path.t0, c.hover_a * thrust ** 1.5, 0.0)
+
+
 def out_of_range(d: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """REP 117: readings below ``lo`` become -inf (too close), above ``hi`` or no return +inf."""
     return np.where(d > hi, np.inf, np.where(d < lo, -np.inf, d))
@@ -673,6 +711,7 @@ class TruthState:
     gps_bias: np.ndarray
     baro_bias: np.ndarray  # (T,) m; NaN when the barometer is disabled
     mag_bias: np.ndarray  # (T, 3) gauss, magnetometer frame; NaN when disabled
+    current: np.ndarray  # (T,) A, the true battery current I(t) (whether or not the battery sensor is enabled)
 
 
 @dataclass
@@ -745,6 +784,18 @@ class MagData:
     R_bm: np.ndarray  # (3, 3) magnetometer to body
     field_ned: np.ndarray  # (3,) m_e, gauss
     time_offset_s: float
+    current: np.ndarray | None = None  # (G,) the true battery current I(t_k - dt), A
+    interference: np.ndarray | None = None  # (G, 3) motor_c * current, gauss, magnetometer frame
+    motor_c: np.ndarray | None = None  # (3,) gauss per ampere
+
+
+@dataclass
+class BatteryData:
+    """Battery current readings (stamps on their own grid, whole ms; no latency) and their truth."""
+
+    t: np.ndarray  # (C,) stamps, s
+    current_a: np.ndarray  # (C,) measured: I(t_k) + noise, rounded to lsb_a, clipped at 0
+    true_a: np.ndarray  # (C,) I(t_k)
 
 
 @dataclass
@@ -773,13 +824,14 @@ class FlightSession:
     range: RangeData | None = None
     laser: LaserData | None = None
     mag: MagData | None = None
+    battery: BatteryData | None = None
     baro_bias_fn: BiasTrack | None = field(default=None, repr=False)  # b_baro(t) (T, 1), m
     mag_bias_fn: BiasTrack | None = field(default=None, repr=False)  # b_mag(t) (T, 3), gauss
 
     def truth_at(self, t: float | np.ndarray) -> TruthState:
         """The truth at arbitrary times: p, v, a, R, q, omega, f_b exact from the analytic path; the
         IMU biases linear between the IMU stamps; the GPS, barometer and magnetometer biases their
-        piecewise-linear processes (NaN for a disabled sensor)."""
+        piecewise-linear processes (NaN for a disabled sensor); the battery current exact."""
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         st = self.path.state(t)
         tr = self.truth
@@ -790,7 +842,12 @@ class FlightSession:
         baro = self.baro_bias_fn(t)[:, 0] if self.baro_bias_fn is not None else np.full(len(t), np.nan)
         mag = self.mag_bias_fn(t) if self.mag_bias_fn is not None else np.full((len(t), 3), np.nan)
         return TruthState(t, st.p, st.v, st.a, q, st.R, st.omega, st.f_b,
-                          lin(tr.accel_bias), lin(tr.gyro_bias), self.gps_bias_fn(t), baro, mag)
+                          lin(tr.accel_bias), lin(tr.gyro_bias), self.gps_bias_fn(t), baro, mag,
+                          self.current_at(t))
+
+    def current_at(self, t: float | np.ndarray) -> np.ndarray:
+        """The true battery current I(t) (A) at times ``t``."""
+        return true_current(self.path, self.config.battery, t)
 
     def antenna_at(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The antenna's true position p + R r and velocity v + R (omega x r) at times ``t``."""
@@ -805,9 +862,10 @@ def simulate_flight(cfg: FlightSimulateConfig | None = None) -> FlightSession:
     trajectory, the clocks, the IMU errors and the GPS errors draw from separate streams, so turning
     a noise off leaves the rest unchanged."""
     cfg = cfg or FlightSimulateConfig()
-    # New streams go at the end of the spawn list: the first four (and so the IMU and GPS) do not change.
-    rng_path, rng_clock, rng_imu, rng_gps, rng_baro, rng_range, rng_laser, rng_mag = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(8))
+    # New streams go at the end of the spawn list: the first four (and so the IMU and GPS) do not change,
+    # nor (child 8, the battery) the other sensors' four.
+    rng_path, rng_clock, rng_imu, rng_gps, rng_baro, rng_range, rng_laser, rng_mag, rng_battery = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(9))
     path = random_path(rng_path, cfg)
     imu, gps = cfg.imu, cfg.gps
 
@@ -849,6 +907,7 @@ def simulate_flight(cfg: FlightSimulateConfig | None = None) -> FlightSession:
     rng_data = simulate_range(rng_range, path, cfg) if cfg.range.enabled else None
     laser = simulate_laser(rng_laser, path, cfg) if cfg.laser.enabled else None
     mag, mag_fn = simulate_mag(rng_mag, path, cfg) if cfg.mag.enabled else (None, None)
+    battery = simulate_battery(rng_battery, path, cfg) if cfg.battery.enabled else None
 
     truth = FlightTruth(t=t, p=st.p, v=st.v, q=matrix_to_quat(st.R), omega=st.omega, accel_bias=b_a, gyro_bias=b_g,
                         gps_bias=b_p, gps_antenna=antenna, gps_antenna_vel=antenna_vel, gps_outlier=outlier)
@@ -857,7 +916,8 @@ def simulate_flight(cfg: FlightSimulateConfig | None = None) -> FlightSession:
                          time_offset_s=float(gps.time_offset_s),
                          origin=(cfg.origin.lat_deg, cfg.origin.lon_deg, cfg.origin.h_m), gravity=cfg.gravity,
                          path=path, config=cfg, imu_interval_end=float(instants[-1]), gps_bias_fn=bias_fn,
-                         baro=baro, range=rng_data, laser=laser, mag=mag, baro_bias_fn=baro_fn, mag_bias_fn=mag_fn)
+                         baro=baro, range=rng_data, laser=laser, mag=mag, battery=battery, baro_bias_fn=baro_fn,
+                         mag_bias_fn=mag_fn)
 
 
 def simulate_baro(rng: np.random.Generator, path: FlightPath, cfg: FlightSimulateConfig) -> tuple[BaroData, BiasTrack]:
@@ -917,7 +977,8 @@ def simulate_laser(rng: np.random.Generator, path: FlightPath, cfg: FlightSimula
 
 
 def simulate_mag(rng: np.random.Generator, path: FlightPath, cfg: FlightSimulateConfig) -> tuple[MagData, BiasTrack]:
-    """m = R_bm^T R(tau)^T m_e + b(t) + n, rounded; a share nan_fraction of the samples NaN."""
+    """m = R_bm^T R(tau)^T m_e + b(t) + c I(tau) + n, rounded; a share nan_fraction of the samples NaN.
+    The motor term adds no random draws: the stream's numbers are those of a magnetometer without it."""
     c = cfg.mag
     t = sensor_stamps(rng, c.rate_hz, cfg.duration_s, c.time_offset_s)
     track = bias_track(rng, c.bias_start, c.bias_random_walk, cfg.duration_s)
@@ -925,10 +986,23 @@ def simulate_mag(rng: np.random.Generator, path: FlightPath, cfg: FlightSimulate
     R_bm, m_e = rpy_matrix(c.rpy_deg), np.asarray(c.field_ned_gauss, dtype=np.float64)
     true = np.einsum("nji,j->ni", st.R, m_e) @ R_bm  # rows: R_bm^T (R^T m_e)
     bias = track(t)
-    values = quantise(true + bias + rng.normal(size=(len(t), 3)) * c.sigma, c.lsb)
+    motor_c = np.asarray(c.motor_c, dtype=np.float64)
+    current = true_current(path, cfg.battery, t - c.time_offset_s)
+    interference = current[:, None] * motor_c
+    values = quantise(true + bias + interference + rng.normal(size=(len(t), 3)) * c.sigma, c.lsb)
     nan = rng.uniform(size=len(t)) < c.nan_fraction
     values[nan] = np.nan
-    return MagData(t, values, true, bias, nan, R_bm, m_e, float(c.time_offset_s)), track
+    return MagData(t, values, true, bias, nan, R_bm, m_e, float(c.time_offset_s), current, interference,
+                   motor_c), track
+
+
+def simulate_battery(rng: np.random.Generator, path: FlightPath, cfg: FlightSimulateConfig) -> BatteryData:
+    """The current sensor: I(t) + n at its stamps (whole ms), rounded to lsb_a, clipped at 0."""
+    c = cfg.battery
+    t = sensor_stamps(rng, c.rate_hz, cfg.duration_s, 0.0, ticks_per_s=1e3)
+    true = true_current(path, c, t)
+    measured = np.maximum(quantise(true + rng.normal(size=len(t)) * c.sigma_a, c.lsb_a), 0.0)
+    return BatteryData(t, measured, true)
 
 
 def ned_to_llh(ned: np.ndarray, origin: OriginConfig) -> np.ndarray:
@@ -965,14 +1039,49 @@ def _usec(t: np.ndarray) -> np.ndarray:
     return np.rint(np.asarray(t) * 1e6).astype(np.int64)
 
 
+# The battery the writers describe (plausible figures for the messages' other fields; only the current
+# is simulated truth): a 4S LiPo of 5 Ah, 20 mOhm.
+BATTERY_CELLS = 4
+BATTERY_CAPACITY_AH = 5.0
+BATTERY_R_OHM = 0.02
+
+
+@dataclass(frozen=True)
+class BatteryFields:
+    """What the battery messages carry besides the current, per reading (C,)."""
+
+    voltage_v: np.ndarray  # at the terminals: the resting voltage less R I
+    resting_v: np.ndarray  # open-circuit: 3.7 V + 0.45 V * the charge left, per cell
+    consumed_ah: np.ndarray  # the measured current integrated (trapezoids) from the first reading
+    energy_wh: np.ndarray  # voltage * current integrated
+    remaining: np.ndarray  # 1 - consumed / capacity, in [0, 1]
+
+
+def battery_fields(b: BatteryData) -> BatteryFields:
+    dt = np.diff(b.t)
+    consumed = np.concatenate([[0.0], np.cumsum(dt * (b.current_a[1:] + b.current_a[:-1]) / 2)]) / 3600.0
+    remaining = np.clip(1.0 - consumed / BATTERY_CAPACITY_AH, 0.0, 1.0)
+    resting = BATTERY_CELLS * (3.7 + 0.45 * remaining)
+    voltage = resting - BATTERY_R_OHM * b.current_a
+    power = voltage * b.current_a
+    energy = np.concatenate([[0.0], np.cumsum(dt * (power[1:] + power[:-1]) / 2)]) / 3600.0
+    return BatteryFields(voltage, resting, consumed, energy, remaining)
+
+
 def write_tlog(path: Path, s: FlightSession) -> int:
     """HIGHRES_IMU per IMU sample (FRD, SI, time_usec = t, fields_updated: accel and gyro) and GPS_RAW_INT
     per fix (time_usec = stamp); with the sensors enabled, SCALED_PRESSURE per barometer sample
     (time_boot_ms, press_abs hPa, temperature cdegC), DISTANCE_SENSOR per range reading (cm, id 0,
     orientation 25 = PITCH_270, down; out of range: max_distance + 1 cm beyond, min_distance - 1 cm
-    too close) and a HIGHRES_IMU per magnetometer sample whose fields_updated flags only xmag, ymag,
-    zmag (gauss, the magnetometer frame; NaN kept). Each record logged at LOG_START_UNIX + its time,
-    in time order. The laser scanner has no MAVLink form: it is left out."""
+    too close), a HIGHRES_IMU per magnetometer sample whose fields_updated flags only xmag, ymag,
+    zmag (gauss, the magnetometer frame; NaN kept) and a BATTERY_STATUS per battery reading (id 0,
+    current_battery cA; cell voltages mV, current_consumed mAh, energy_consumed hJ, battery_remaining
+    %: see :func:`battery_fields`). Each record logged at LOG_START_UNIX + its time, in time order.
+    BATTERY_STATUS has no time field: calibgraph's reader puts a record's timestamp on the sender's
+    boot clock by the last SCALED_PRESSURE or DISTANCE_SENSOR before it (time_boot_ms = its stamp,
+    logged at LOG_START_UNIX + that stamp: so the reading's own time again); readings before the
+    first such message, or all of them with the barometer and range finder disabled, it drops, with
+    a note. The laser scanner has no MAVLink form: it is left out."""
     from calibgraph.readers.mavlink_writer import imu_messages, new_mav, write_tlog as write
 
     mav = new_mav()
@@ -1011,6 +1120,17 @@ def write_tlog(path: Path, s: FlightSession) -> int:
         mag_only = 0b111000000  # fields_updated: xmag, ymag, zmag (bits 6-8)
         records += [(t, 4, mav.highres_imu_encode(us[i], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *values[i], 0.0, 0.0, 0.0,
                                                   0.0, mag_only, 0)) for i, t in enumerate(s.mag.t.tolist())]
+    if s.battery is not None:
+        bf = battery_fields(s.battery)
+        ca = np.clip(_int(s.battery.current_a * 100), 0, 0x7FFF).tolist()  # cA, int16 (-1: not measured)
+        cell_mv = _int(bf.voltage_v / BATTERY_CELLS * 1e3).tolist()
+        mah, hj = _int(bf.consumed_ah * 1e3).tolist(), _int(bf.energy_wh * 36.0).tolist()  # 1 hJ = 1/36 Wh
+        pct = _int(bf.remaining * 100).tolist()
+        unused = [0xFFFF] * (10 - BATTERY_CELLS)
+        # battery_function 1 ALL, type 1 LIPO, temperature INT16_MAX (unknown), charge_state 1 OK
+        records += [(t, 5, mav.battery_status_encode(0, 1, 1, 0x7FFF, [cell_mv[i]] * BATTERY_CELLS + unused, ca[i],
+                                                     mah[i], hj[i], pct[i], 0, 1))
+                    for i, t in enumerate(s.battery.t.tolist())]
     records.sort(key=lambda r: (r[0], r[1]))
     return write(path, ((LOG_START_UNIX + t, m) for t, _, m in records), mav=mav)
 
@@ -1025,8 +1145,10 @@ def write_bag(path: Path, s: FlightSession) -> int:
     with the sensors enabled sensor_msgs/FluidPressure on /baro (Pa), sensor_msgs/Range on /range (m,
     frame 'range', INFRARED; REP 117: -inf too close, +inf beyond max_range), sensor_msgs/LaserScan on
     /scan (frame 'laser'; +inf no return, -inf too close) and sensor_msgs/MagneticField on /mag (tesla,
-    the magnetometer frame's FLU version (x, -y, -z); NaN samples NaN). Header stamps and receive
-    times are LOG_START_UNIX + t."""
+    the magnetometer frame's FLU version (x, -y, -z); NaN samples NaN) and sensor_msgs/BatteryState
+    on /battery (current in A, NEGATIVE while discharging, as the message defines it: -I; voltage,
+    charge, capacity, percentage, cell voltages from :func:`battery_fields`; DISCHARGING, LIPO).
+    Header stamps and receive times are LOG_START_UNIX + t."""
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -1117,6 +1239,22 @@ def write_bag(path: Path, s: FlightSession) -> int:
             ns = start_ns + u * 1000
             records.append((ns, k, Mag(header=header(ns, "mag"), magnetic_field=v3(tesla[i]),
                                        magnetic_field_covariance=mag_cov)))
+    if s.battery is not None:
+        k = len(topics)
+        topics.append(("/battery", "sensor_msgs/msg/BatteryState"))
+        Battery = T["sensor_msgs/msg/BatteryState"]
+        bf = battery_fields(s.battery)
+        no_temperature = np.zeros(0, dtype=np.float32)
+        for i, u in enumerate(_usec(s.battery.t).tolist()):
+            ns = start_ns + u * 1000
+            cells = np.full(BATTERY_CELLS, bf.voltage_v[i] / BATTERY_CELLS, dtype=np.float32)
+            records.append((ns, k, Battery(
+                header=header(ns, "battery"), voltage=float(bf.voltage_v[i]), temperature=math.nan,
+                current=0.0 - float(s.battery.current_a[i]),  # negative: discharging (BatteryState's sign)
+                charge=float(BATTERY_CAPACITY_AH * bf.remaining[i]), capacity=BATTERY_CAPACITY_AH,
+                design_capacity=BATTERY_CAPACITY_AH, percentage=float(bf.remaining[i]), power_supply_status=2,
+                power_supply_health=1, power_supply_technology=3, present=True, cell_voltage=cells,
+                cell_temperature=no_temperature, location="main", serial_number="")))
     records.sort(key=lambda r: (r[0], r[1]))
     with Writer(path) as writer:
         conns = [writer.add_connection(name, msgtype, typestore=ts) for name, msgtype in topics]
@@ -1138,10 +1276,12 @@ def write_bin(path: Path, s: FlightSession, *, vertical_velocity: bool = True) -
     a receiver without it, which readers take as no vd, as in the tlog); with the sensors enabled BARO
     (Press Pa, Temp degC, Alt m: the ISA altitude above that of the first second's median pressure,
     ArduPilot's ground calibration), RFND (Dist m, Stat 4 good; out of range Dist 0 with Stat 2 too
-    close or 3 too far; Orient 25, down) and MAG (MagX.. milligauss int16, the magnetometer frame;
-    NaN samples are not logged), in time order. The laser scanner has no DataFlash form. Returns the
+    close or 3 too far; Orient 25, down), MAG (MagX.. milligauss int16, the magnetometer frame;
+    NaN samples are not logged) and BAT (Instance 0, Curr A, Volt, VoltR, CurrTot mAh, EnrgTot Wh,
+    Res Ohm: see :func:`battery_fields`; :data:`DATAFLASH_BAT`, with the UNIT and MULT entries it
+    uses), in time order. The laser scanner has no DataFlash form. Returns the
     records written (FMT and unit records included)."""
-    from calibgraph.readers.mavlink_writer import write_dataflash
+    from calibgraph.readers.mavlink_writer import DATAFLASH_FORMATS, write_dataflash
 
     g, rate = s.config.gps, int(round(s.config.imu.rate_hz))
     imu_us = _usec(s.imu_t).tolist()
@@ -1180,17 +1320,36 @@ def write_bin(path: Path, s: FlightSession, *, vertical_velocity: bool = True) -
         for i, u in enumerate(_usec(s.mag.t).tolist()):
             if not s.mag.nan[i]:  # DataFlash has no NaN for an int16: the sample is not logged
                 records.append((u, 5, ("MAG", (u, 0, *mg[i], 0, 0, 0, 0, 0, 0, 1, u))))
+    head: list[tuple[str, tuple]] = []
+    formats = None
+    if s.battery is not None:
+        bf = battery_fields(s.battery)
+        cur, volt, rest = s.battery.current_a.tolist(), bf.voltage_v.tolist(), bf.resting_v.tolist()
+        mah, wh = (bf.consumed_ah * 1e3).tolist(), bf.energy_wh.tolist()
+        for i, u in enumerate(_usec(s.battery.t).tolist()):
+            records.append((u, 6, ("BAT", (u, 0, volt[i], rest[i], cur[i], mah[i], wh[i], 25.0, BATTERY_R_OHM))))
+        formats = {**DATAFLASH_FORMATS, "BAT": DATAFLASH_BAT}
+        head = [("UNIT", (0, ord(uid), label)) for uid, label in DATAFLASH_BAT_UNITS.items()]
+        head += [("MULT", (0, ord(mid), mult)) for mid, mult in DATAFLASH_BAT_MULTS.items()]
     records.sort(key=lambda r: (r[0], r[1]))
-    return write_dataflash(path, (m for _, _, m in records))
+    return write_dataflash(path, [*head, *(m for _, _, m in records)], formats=formats)
+
+
+# ArduPilot's BAT (AP_BattMonitor/LogStructure.h): CurrTot mAh (A.s × 3.6), EnrgTot Wh (W.s × 3600),
+# Temp cdegC; and the UNIT and MULT entries it needs beyond readers.mavlink_writer's tables.
+DATAFLASH_BAT = ("QBfffffcf", "TimeUS,Instance,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res", "s#vvAiJOw", "F-000!/?0")
+DATAFLASH_BAT_UNITS = {"v": "V", "A": "A", "i": "A.s", "J": "W.s", "w": "Ohm"}
+DATAFLASH_BAT_MULTS = {"!": 3.6, "/": 3600.0}
 
 
 def write_truth_csv(path: Path, s: FlightSession) -> int:
     """One row per GPS stamp t: the state at t (IMU position, velocity, attitude, IMU biases), the
     GPS bias process b_p at t, the barometer's height bias and the magnetometer's hard-iron bias at t
-    (empty where the sensor is disabled)."""
+    (empty where the sensor is disabled), then the true battery current I(t) (A; always: the motors
+    draw it whether or not the battery sensor is enabled)."""
     st = s.truth_at(s.gps_t)
     rows = np.column_stack([s.gps_t, st.p, st.v, st.q, st.accel_bias, st.gyro_bias, st.gps_bias, st.baro_bias,
-                            st.mag_bias]) + 0.0  # no -0
+                            st.mag_bias, st.current]) + 0.0  # no -0
     with open(path, "w", newline="", encoding="utf-8") as handle:
         handle.write(TRUTH_CSV_HEADER + "\n")
         writer = csv.writer(handle)
@@ -1241,9 +1400,16 @@ CONVENTIONS = {
              "scan plane is the body's x-z plane; every beam of a scan measures at t - dt (no sweep within a "
              "scan); + noise; +inf no return within max_m, -inf closer than min_m; bag only (no MAVLink or "
              "DataFlash form)",
-    "magnetometer": "m = R_bm^T R(tau)^T m_e + b(t) + n, rounded to lsb, tau = t - dt; R_bm magnetometer frame to "
-                    "body by rpy_deg, m_e = field_ned_gauss (NED, gauss), b the hard iron in the magnetometer frame "
-                    "(random walk from bias_start); a share nan_fraction of the samples NaN",
+    "magnetometer": "m = R_bm^T R(tau)^T m_e + b(t) + c I(tau) + n, rounded to lsb, tau = t - dt; R_bm magnetometer "
+                    "frame to body by rpy_deg, m_e = field_ned_gauss (NED, gauss), b the hard iron in the "
+                    "magnetometer frame (random walk from bias_start), c = motor_c (gauss per ampere, magnetometer "
+                    "frame) times the true battery current I at tau (the motors' interference; there whether or "
+                    "not the battery sensor is enabled); a share nan_fraction of the samples NaN",
+    "battery": "the true current I(t) = idle_a + k hover_a (|f| / g)^1.5 (A), f = a_w - g_w the specific force, k = 0 "
+               "before the take-off starts (t < still_s: motors off), 1 from then on (rotor power ~ thrust^1.5, "
+               "current ~ power at a constant voltage); the sensor reads I(t) + n at its stamps t (whole ms, its "
+               "own grid, no latency), rounded to lsb_a, clipped at 0. The messages' other fields (voltage, "
+               "consumed charge and energy, remaining) describe a plausible 4S 5 Ah LiPo: not truth",
     "tlog": "HIGHRES_IMU (FRD, m/s^2, rad/s, time_usec = t * 1e6, fields_updated 0b111111: accel, gyro) and "
             "GPS_RAW_INT (time_usec = stamp * 1e6, fix_type 3, lat/lon 1e-7 deg, alt mm ellipsoidal, vel = "
             "horizontal speed cm/s, cog cdeg; no vertical velocity); SCALED_PRESSURE (time_boot_ms, press_abs "
@@ -1251,23 +1417,27 @@ CONVENTIONS = {
             "id 0, orientation 25 = PITCH_270 down; out of range: max_distance + 1 or min_distance - 1); the "
             "magnetometer as HIGHRES_IMU messages of its own (time_usec = stamp, xmag.. gauss in the "
             "magnetometer frame, NaN kept, fields_updated 0b111000000: only the mag), which the reader gives "
-            "as mag[0]; record times LOG_START_UNIX + t",
+            "as mag[0]; BATTERY_STATUS (id 0, current_battery cA; no time field: calibgraph's reader times it "
+            "by the last SCALED_PRESSURE / DISTANCE_SENSOR, which gives the reading's own stamp, and drops "
+            "readings before the first of those); record times LOG_START_UNIX + t",
     "bag": "ROS 1, REP-103: /imu/data sensor_msgs/Imu in body FLU (x forward, y left, z up: FRD with y and z "
            "negated; at rest z reads +g), /fix sensor_msgs/NavSatFix (ellipsoidal altitude, ENU covariance), "
            "/fix_velocity geometry_msgs/TwistStamped (ENU: east, north, up), /baro sensor_msgs/FluidPressure "
            "(Pa), /range sensor_msgs/Range (m, frame 'range', INFRARED, REP 117 +-inf), /scan "
            "sensor_msgs/LaserScan (m, frame 'laser', +inf no return), /mag sensor_msgs/MagneticField (tesla, the "
-           "magnetometer frame's FLU version: (x, -y, -z) of its FRD reading; NaN kept); header stamps "
-           "LOG_START_UNIX + t",
+           "magnetometer frame's FLU version: (x, -y, -z) of its FRD reading; NaN kept), /battery "
+           "sensor_msgs/BatteryState (current A, negative while discharging as the message defines: -I; "
+           "calibgraph's reader gives +I); header stamps LOG_START_UNIX + t",
     "bin": "ArduPilot DataFlash: IMU (FRD, GyrX.. rad/s, AccX.. m/s^2, float32, TimeUS = t * 1e6), GPS (TimeUS = "
            "stamp * 1e6, Status 3, Lat/Lng 1e-7 deg, Alt cm ellipsoidal (in the MSL field; Und 0), Spd m/s, GCrs deg, "
            "VZ m/s positive down) and GPA (HAcc, VAcc, SAcc the simulated 1-sigma, VV 1) with each fix; BARO "
            "(Press Pa, Temp degC, Alt m above the first second's pressure); RFND (Dist m, Stat 4 good, out of "
            "range Dist 0 with Stat 2 too close or 3 too far, Orient 25); MAG (MagX.. milligauss, the magnetometer "
-           "frame; NaN samples not logged)",
+           "frame; NaN samples not logged); BAT (Instance 0, Curr A)",
     "truth_csv": "one row per GPS stamp t: the IMU's state at t (p NED, v NED, q body to world, IMU biases), the "
                  "GPS bias b_p(t) (n, e, d), the barometer's height bias b_baro(t) (m) and the magnetometer's hard "
-                 "iron b(t) (gauss, magnetometer frame); empty for a disabled sensor",
+                 "iron b(t) (gauss, magnetometer frame), empty for a disabled sensor; then current, the true "
+                 "battery current I(t) (A; always given)",
 }
 
 
@@ -1309,7 +1479,8 @@ def _matrix(R: np.ndarray) -> list[list[float]]:
 
 
 def sensor_truth(s: FlightSession) -> dict:
-    """truth.yaml's sections of the barometer, range finder, laser and magnetometer (absent when disabled)."""
+    """truth.yaml's sections of the barometer, range finder, laser, magnetometer and battery (absent
+    when disabled)."""
     cfg = s.config
     out: dict = {}
     if s.range is not None or s.laser is not None:
@@ -1350,6 +1521,19 @@ def sensor_truth(s: FlightSession) -> dict:
             "samples": int(len(m.t)), "field_ned_gauss": _floats(m.field_ned), "rpy_deg": list(cfg.mag.rpy_deg),
             "R_bm": _matrix(m.R_bm), "time_offset_s": m.time_offset_s, "bias_start": _floats(ends[0]),
             "bias_end": _floats(ends[1]), "sigma": cfg.mag.sigma, "nan_samples": int(m.nan.sum()),
+            "motor_c": _floats(m.motor_c), "motor_c_units": "gauss per ampere, magnetometer frame",
+            "interference_gauss": {"min": _floats(m.interference.min(axis=0)),
+                                   "max": _floats(m.interference.max(axis=0))},
+        }
+    if s.battery is not None:
+        b, c = s.battery, cfg.battery
+        flying = b.t >= cfg.still_s
+        stats = lambda x: {"min": float(x.min()), "max": float(x.max()), "mean": float(x.mean())}  # noqa: E731
+        out["battery"] = {
+            "samples": int(len(b.t)), "rate_hz": c.rate_hz, "idle_a": c.idle_a, "hover_a": c.hover_a,
+            "hover_current_a": c.idle_a + c.hover_a, "sigma_a": c.sigma_a, "lsb_a": c.lsb_a,
+            "current_a": stats(b.true_a), "flight_current_a": stats(b.true_a[flying]) if flying.any() else None,
+            "measured_a": stats(b.current_a),
         }
     return out
 
@@ -1386,5 +1570,6 @@ def simulate_flight_from_config(spec: str | Path | dict, out: Path, overrides: S
 __all__ = ["FlightSimulateConfig", "FlightSession", "FlightTruth", "TruthState", "FlightPath", "simulate_flight",
            "simulate_flight_from_config", "load_config", "truth_yaml", "flight_stats", "matrix_to_quat",
            "quat_to_matrix", "LOG_START_UNIX", "TRUTH_CSV_HEADER", "BaroData", "RangeData", "LaserData", "MagData",
+           "BatteryData", "true_current", "battery_fields",
            "BiasTrack", "isa_pressure", "isa_altitude", "rpy_matrix", "cast_rays", "write_tlog", "write_bag",
            "write_bin", "write_truth_csv", "sensor_truth"]

@@ -1,6 +1,6 @@
 simulate: flight
 # A simulated multicopter flight with known truth: IMU + GPS, barometer, downward range finder, 2D laser
-# scanner and magnetometer (calibgraph simulate flight).
+# scanner, magnetometer (with the motors' current interference) and battery current (calibgraph simulate flight).
 #   calibgraph simulate flight --out sim/ --set duration_s=300 --set gps.time_offset_s=0.1
 # Writes session.tlog, session.bag (session.bin: see outputs), truth.csv, truth.yaml (frames and conventions in words).
 # World NED about `origin`, body FRD, gravity g_w = [0, 0, +g], quaternions Hamilton [w, x, y, z]
@@ -12,7 +12,9 @@ simulate: flight
 #   barometer:      P = P0 (1 - L h / T0)^(g0 M / (R L)) of h = origin.h_m - p_z(t - dt) + b_baro(t) + n (ISA)
 #   range finder:   the exact distance along R(t - dt) R_bs e_z from p(t - dt) + R(t - dt) lever_arm to the ground
 #                   or a box, + n; laser: the same along R R_bl [cos psi_j, sin psi_j, 0] for every beam
-#   magnetometer:   m = R_bm^T R(t - dt)^T m_e + b(t) + n
+#   magnetometer:   m = R_bm^T R(t - dt)^T m_e + b(t) + motor_c I(t - dt) + n
+#   battery:        I(t) = idle_a + k hover_a (|f| / g)^1.5, k = 0 before the take-off (motors off), 1 after;
+#                   the sensor reads I(t) + n
 # Each sensor has its own clock (rate_hz, a random phase) and its own random stream.
 # Every value below is the default.
 seed: 0                      # the trajectory, the clocks, the IMU and the GPS errors draw from separate streams
@@ -111,7 +113,19 @@ mag:                         # magnetometer; stamps whole µs
   nan_fraction: 0.0          # share of samples written as NaN (drivers that publish NaN between updates;
                              # not logged in the DataFlash log, which has no NaN for its int16)
   lsb: 0.0015                # gauss, readings rounded to a multiple of this; 0: not rounded
+  motor_c: [0.0006, -0.0004, 0.0010]  # gauss per ampere, magnetometer frame: the power wiring's and motors'
+                             # field, c I(t - time_offset_s) with I the true battery current (about 0.02 gauss
+                             # in hover); there whether or not the battery is enabled; [0, 0, 0]: none
+battery:                     # battery current sensor (BATTERY_STATUS, BAT, sensor_msgs/BatteryState); stamps whole ms
+  enabled: true              # false: no current in any output (the motors still draw it: see mag.motor_c)
+  rate_hz: 10.0              # readings on its own grid (no latency: a reading stamped t is I(t) + n)
+  idle_a: 1.0                # A, the avionics: the whole draw on the ground before the take-off (motors off)
+  hover_a: 20.0              # A, the motors at hover (|f| = g), on top of idle_a; in flight hover_a (|f| / g)^1.5
+                             # (rotor power ~ thrust^1.5): it follows the manoeuvres (17-26 A in the default flight)
+  sigma_a: 0.3               # A, white noise on the reading
+  lsb_a: 0.01                # A, readings rounded to a multiple of this (MAVLink's cA); 0: not rounded
 outputs: [tlog, bag]         # tlog: session.tlog (MAVLink); bag: session.bag (ROS 1); truth.csv, truth.yaml always;
                              # bin: session.bin, an ArduPilot DataFlash log: IMU (FRD, rad/s, m/s^2), GPS (Lat/Lng,
-                             # Alt ellipsoidal, Spd, GCrs, VZ down) and GPA (HAcc, VAcc, VV) per fix, BARO, RFND, MAG.
+                             # Alt ellipsoidal, Spd, GCrs, VZ down) and GPA (HAcc, VAcc, VV) per fix, BARO, RFND, MAG,
+                             # BAT.
                              # The laser is in the bag only (no MAVLink or DataFlash form)

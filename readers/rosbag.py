@@ -47,6 +47,13 @@ sensor_msgs/Image,        image            frame index  (N, 1): each frame's pos
 CompressedImage                                         (0-based, bag order); :func:`frames` decodes
 sensor_msgs/CameraInfo    camera_info      px           width, height, fx, fy, cx, cy, then the
                                                         distortion coefficients (zero-padded)
+sensor_msgs/BatteryState  current          A            -current: the message defines the current as
+                                                        negative while discharging; the stream is the
+                                                        draw, positive while discharging (as MAVLink's
+                                                        and ArduPilot's); NaN (not measured) dropped,
+                                                        with a count; a note when most samples come
+                                                        out negative (a driver publishing discharge as
+                                                        positive, against the definition)
 ========================  ===============  ===========  ==============================================
 
 One stream per topic and sensor; ``instance`` is the topic's position among the topics giving that
@@ -139,6 +146,13 @@ def _scan(msg: Any) -> tuple[float, ...] | str:
     return (float(msg.angle_min), float(msg.angle_increment), *r.tolist())
 
 
+def _battery(msg: Any) -> tuple[float, ...] | str:
+    current = float(msg.current)
+    if not np.isfinite(current):
+        return "current not finite (NaN: not measured)"
+    return (0.0 - current,)  # negative while discharging (BatteryState) -> the draw, positive; 0.0 - x: no -0.0
+
+
 def _range_meta(msg: Any) -> str:
     return f"min_range {float(msg.min_range):.6g} m, max_range {float(msg.max_range):.6g} m"
 
@@ -228,6 +242,9 @@ _KINDS: dict[str, _Kind] = {
                                          "frame index in the topic", None),
     "sensor_msgs/CameraInfo": _Kind("camera_info", ("camera_info",), ("px",), ("none",),
                                     "width, height, fx, fy, cx, cy, distortion coefficients", _camera_info),
+    "sensor_msgs/BatteryState": _Kind(
+        "current", ("current",), ("A",), ("-current -> A, positive while discharging (BatteryState defines the "
+                                          "current as negative while discharging)",), "current", _battery),
 }
 
 
@@ -405,6 +422,13 @@ def _topic_streams(path: Path, topic: _Topic, instance: int, time: str, notes: l
                       "1-sigma m, NaN where its type is unknown")
         source = f"{topic.name} ({short} {kind.field}, position_covariance{frame}; time: {clock})"
         return [Stream("gps", instance, t, np.ascontiguousarray(values), units, source, path, conversion)]
+    if kind.group == "current":
+        negative = int((values[:, 0] < 0).sum())
+        if 2 * negative > len(values):
+            notes.append(f"{where}: current: {negative} of {len(values)} samples negative (charging) after the sign "
+                         "change: BatteryState defines the current as negative while discharging, but some drivers "
+                         "(Gazebo's linear battery plugin through ros_gz, for one) publish the discharge as positive; "
+                         "check the sign")
     if kind.scale != 1.0:
         values = values * kind.scale
     source = f"{topic.name} ({short} {kind.field}{detail}{frame}; time: {clock})"

@@ -1,7 +1,8 @@
-"""calibgraph simulate flight's barometer, range finder, 2D laser scanner and magnetometer: the physics
-checked against textbook values and geometry written here (not the estimator's factors), the sensor
-errors against their configured figures, every writer's file read back by calibgraph's own readers,
-and the IMU/GPS streams unchanged by the new sensors."""
+"""calibgraph simulate flight's barometer, range finder, 2D laser scanner, magnetometer (with the
+motors' current interference) and battery current: the physics checked against textbook values and
+geometry written here (not the estimator's factors), the sensor errors against their configured
+figures, every writer's file read back by calibgraph's own readers, and the IMU/GPS streams
+unchanged by the new sensors."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from calibgraph.errors import ConfigError
 from calibgraph.readers import read_input
 from calibgraph.simulate_flight import (
     LOG_START_UNIX, TRUTH_CSV_HEADER, FlightSimulateConfig, cast_rays, isa_altitude, isa_pressure, load_config,
-    simulate_flight, simulate_flight_from_config, write_bag,
+    simulate_flight, simulate_flight_from_config, truth_yaml, write_bag, write_tlog,
 )
 
 
@@ -27,8 +28,10 @@ def cfg_of(**sections) -> FlightSimulateConfig:
 
 QUIET_BARO = {"sigma_m": 0.0, "bias_random_walk": 0.0, "lsb_pa": 0.0, "spike_fraction": 0.0, "temperature_sigma_c": 0.0}
 QUIET_RANGE = {"sigma_m": 0.0, "lsb_m": 0.0, "outlier_fraction": 0.0}
-QUIET_MAG = {"sigma": 0.0, "bias_random_walk": 0.0, "bias_start": [0.0, 0.0, 0.0], "lsb": 0.0}
-NO_NEW_SENSORS = {name: {"enabled": False} for name in ("baro", "range", "laser", "mag")}
+QUIET_MAG = {"sigma": 0.0, "bias_random_walk": 0.0, "bias_start": [0.0, 0.0, 0.0], "lsb": 0.0,
+             "motor_c": [0.0, 0.0, 0.0]}
+QUIET_BATTERY = {"sigma_a": 0.0, "lsb_a": 0.0}
+NO_NEW_SENSORS = {name: {"enabled": False} for name in ("baro", "range", "laser", "mag", "battery")}
 
 
 def rot_x(a: float) -> np.ndarray:
@@ -91,7 +94,7 @@ def test_default_imu_and_gps_streams_are_unchanged_by_the_new_sensors():
         "7d1bede24422a14d4b31e00c5b57854425489ddf0d5fbff9a55e7c35701ec225"
     off = simulate_flight(cfg_of(duration_s=60, seed=3, **NO_NEW_SENSORS))
     assert _imu_gps_hash(off) == "7d1bede24422a14d4b31e00c5b57854425489ddf0d5fbff9a55e7c35701ec225"
-    assert off.baro is off.range is off.laser is off.mag is None
+    assert off.baro is off.range is off.laser is off.mag is off.battery is None
 
 
 def test_new_sensors_off_write_the_old_tlog_and_bin_byte_for_byte(tmp_path):
@@ -337,12 +340,101 @@ def test_mag_errors_have_the_configured_figures(noisy):
     assert np.isnan(m.values[m.nan]).all() and np.isfinite(m.values[~m.nan]).all()
     good = m.values[~m.nan]
     np.testing.assert_allclose(good / c.lsb, np.round(good / c.lsb), atol=1e-6)
-    noise = good - m.true[~m.nan] - m.bias[~m.nan]
+    noise = good - m.true[~m.nan] - m.bias[~m.nan] - m.interference[~m.nan]
     np.testing.assert_allclose(noise.std(axis=0), math.sqrt(c.sigma ** 2 + c.lsb ** 2 / 12), rtol=0.05)
     np.testing.assert_allclose(s.mag_bias_fn(np.array([0.0]))[0], c.bias_start)
     steps = np.diff(s.mag_bias_fn(np.arange(0, 300, 1.0)), axis=0)
     np.testing.assert_allclose(steps.std(), c.bias_random_walk, rtol=0.15)
     np.testing.assert_allclose(s.truth_at(m.t).mag_bias, m.bias, atol=1e-15)
+
+
+def _current_from_the_path(s, t) -> np.ndarray:
+    """The battery current written out here from the truth's acceleration: 1 A before the take-off
+    (motors off); from then on 1 A + 20 A (|a - g| / g)^1.5 (the defaults idle_a, hover_a)."""
+    at = s.truth_at(t)
+    g = s.config.gravity
+    thrust = np.linalg.norm(at.a - [0.0, 0.0, g], axis=1) / g
+    return np.where(np.asarray(t) < s.config.still_s, 1.0, 1.0 + 20.0 * thrust ** 1.5)
+
+
+def test_mag_reading_carries_the_motor_current_interference():
+    """Quiet magnetometer, the default motor_c, a latency: m = R_bm^T R(tau)^T m_e + c I(tau), the
+    current written out here from the truth; on the ground c * idle_a, in flight c * ~21 A."""
+    c_motor = np.array([0.0006, -0.0004, 0.0010])
+    s = simulate_flight(cfg_of(duration_s=60, seed=7, mag={**QUIET_MAG, "motor_c": c_motor.tolist(),
+                                                          "time_offset_s": 0.03}))
+    m, c = s.mag, s.config.mag
+    tau = m.t - 0.03
+    at = s.truth_at(tau)
+    current = _current_from_the_path(s, tau)
+    expected = np.einsum("ji,nkj,k->ni", zyx(c.rpy_deg), at.R, c.field_ned_gauss) + current[:, None] * c_motor
+    np.testing.assert_allclose(m.values, expected, atol=1e-14)
+    np.testing.assert_allclose(m.current, current, rtol=1e-13)
+    np.testing.assert_allclose(m.interference, current[:, None] * c_motor, rtol=1e-13)
+    np.testing.assert_allclose(s.truth_at(tau).current, current, rtol=1e-13)
+    still = tau < s.config.still_s
+    np.testing.assert_allclose(m.values[still] - m.true[still], np.tile(c_motor, (still.sum(), 1)), atol=1e-15)
+    flying = m.interference[~still]
+    assert np.all(np.abs(flying.mean(axis=0) - 21.0 * c_motor) < 0.15 * 21.0 * np.abs(c_motor))
+    # it varies in flight (separable from the hard iron): the z axis's span is several times sigma
+    assert np.ptp(flying[:, 2]) > 3 * s.config.mag.sigma
+    # a zero motor_c: no interference, and the draws (so the noise) unchanged
+    off = simulate_flight(cfg_of(duration_s=60, seed=7, mag={"motor_c": [0.0, 0.0, 0.0]}))
+    on = simulate_flight(cfg_of(duration_s=60, seed=7, mag={"lsb": 0.0}))
+    off_raw = simulate_flight(cfg_of(duration_s=60, seed=7, mag={"motor_c": [0.0, 0.0, 0.0], "lsb": 0.0}))
+    assert np.all(off.mag.interference == 0.0) and not np.array_equal(off.mag.values, on.mag.values)
+    np.testing.assert_allclose(on.mag.values - off_raw.mag.values, on.mag.interference, atol=1e-15)
+
+
+# -- battery -------------------------------------------------------------------------------------------
+
+
+def test_battery_current_physics():
+    """Idle before the take-off, the momentum-theory draw in flight: hover level where |f| = g, more
+    in a climb or a hard turn, less in a descent; the spread over the default flight."""
+    s = simulate_flight(cfg_of(battery=QUIET_BATTERY))
+    b, t0 = s.battery, s.config.still_s
+    np.testing.assert_allclose(np.diff(b.t), 0.1, atol=1e-9)
+    np.testing.assert_array_equal(b.t, np.round(b.t * 1e3) / 1e3)  # whole ms
+    np.testing.assert_array_equal(b.current_a, b.true_a)  # quiet: the reading is the truth
+    np.testing.assert_allclose(b.true_a, _current_from_the_path(s, b.t), rtol=1e-12)
+    assert np.all(b.true_a[b.t < t0] == 1.0)  # on the ground, motors off: idle_a
+    flying = b.t >= t0
+    g = s.config.gravity
+    thrust = np.linalg.norm(s.truth_at(b.t).a - [0.0, 0.0, g], axis=1) / g
+    hover = flying & (np.abs(thrust - 1.0) < 0.002)
+    assert hover.sum() > 10
+    np.testing.assert_allclose(b.true_a[hover], 21.0, atol=0.07)  # idle_a + hover_a
+    harder, easier = flying & (thrust > 1.02), flying & (thrust < 0.98)
+    assert harder.any() and easier.any()
+    assert b.true_a[harder].min() > 21.0 > b.true_a[easier].max()
+    lo, hi = float(b.true_a[flying].min()), float(b.true_a[flying].max())
+    assert 15.0 < lo < 19.0 and 23.0 < hi < 28.0, (lo, hi)  # the default flight: 16.8 .. 26.0 A
+    assert b.true_a[flying].std() > 0.5
+    dense = np.arange(0.0, s.config.duration_s, 0.001)
+    jump = s.current_at(np.array([t0 - 1e-6, t0]))
+    np.testing.assert_allclose(jump, [1.0, 21.0], rtol=1e-12)  # the motors start with the take-off, at |f| = g
+    assert np.all(s.current_at(dense[dense < t0]) == 1.0)
+
+
+def test_battery_errors_have_the_configured_figures(noisy):
+    b, c = noisy.battery, noisy.config.battery
+    np.testing.assert_allclose(b.current_a / c.lsb_a, np.round(b.current_a / c.lsb_a), atol=1e-6)
+    assert np.all(b.current_a >= 0.0)
+    flying = b.t >= noisy.config.still_s + 1
+    noise = b.current_a[flying] - b.true_a[flying]
+    np.testing.assert_allclose(noise.std(), math.sqrt(c.sigma_a ** 2 + c.lsb_a ** 2 / 12), rtol=0.05)
+    assert abs(noise.mean()) < 0.02
+
+
+def test_battery_disabled_keeps_the_interference():
+    """No current sensor, but the motors still draw it: the magnetometer carries c I all the same,
+    and truth.csv has the current (truth.yaml no battery section)."""
+    on = simulate_flight(cfg_of(duration_s=30, seed=5))
+    off = simulate_flight(cfg_of(duration_s=30, seed=5, battery={"enabled": False}))
+    assert off.battery is None
+    np.testing.assert_array_equal(off.mag.values, on.mag.values)
+    assert "battery" not in truth_yaml(off) and truth_yaml(off)["mag"]["motor_c"] == [0.0006, -0.0004, 0.001]
 
 
 # -- config --------------------------------------------------------------------------------------------
@@ -403,7 +495,8 @@ def test_bag_gives_every_new_sensor(written):
     assert s.mag.nan.sum() > 50
     flu = s.mag.values * [1.0, -1.0, -1.0]
     np.testing.assert_allclose(mag.values[~s.mag.nan], flu[~s.mag.nan], rtol=1e-12, atol=1e-15)
-    assert {x.sensor for x in ds.streams} == {"accel", "gyro", "gps", "gps_vel", "baro", "range", "scan", "mag"}
+    assert {x.sensor for x in ds.streams} == {"accel", "gyro", "gps", "gps_vel", "baro", "range", "scan", "mag",
+                                              "current"}
 
 
 def test_tlog_gives_baro_range_and_mag(written):
@@ -450,6 +543,111 @@ def test_bin_gives_baro_range_and_mag(written):
     np.testing.assert_allclose(mag.t, s.mag.t[~s.mag.nan], atol=1e-9)
 
 
+def _f32(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float32).astype(np.float64)
+
+
+def test_bag_gives_the_current_positive_for_discharge(written):
+    out, s = written
+    ds = read_input(out / "session.bag")
+    cur = ds.get("current")
+    assert cur.units == "A" and cur.count == len(s.battery.t) and cur.source.startswith("/battery")
+    assert "BatteryState" in cur.source and "positive while discharging" in cur.conversion
+    np.testing.assert_array_equal(cur.values[:, 0], _f32(s.battery.current_a))  # float32, sign changed
+    assert np.all(cur.values[s.battery.t >= s.config.still_s, 0] > 10.0)
+    np.testing.assert_allclose(cur.t - LOG_START_UNIX, s.battery.t, atol=1e-6)
+    from rosbags.rosbag1 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    with Reader(out / "session.bag") as reader:  # as written: negative while discharging
+        conns = [c for c in reader.connections if c.topic == "/battery"]
+        raw = [ts.deserialize_ros1(data, c.msgtype).current for c, _, data in reader.messages(connections=conns)]
+    np.testing.assert_array_equal(_f32(raw), -_f32(s.battery.current_a))
+
+
+def test_bag_reader_battery_state_nan_and_sign_note(tmp_path):
+    """BatteryState current NaN (not measured) is dropped, with a count; a driver publishing the
+    discharge as positive (against the definition) reads negative, with a note."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    T = ts.types
+    path = tmp_path / "bat.bag"
+    with Writer(path) as writer:
+        conn = writer.add_connection("/battery_state", "sensor_msgs/msg/BatteryState", typestore=ts)
+        for i in range(10):
+            ns = 1_600_000_000_000_000_000 + i * 100_000_000
+            header = T["std_msgs/msg/Header"](seq=i, stamp=T["builtin_interfaces/msg/Time"](
+                sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id="")
+            msg = T["sensor_msgs/msg/BatteryState"](
+                header=header, voltage=16.0, temperature=math.nan, current=math.nan if i < 3 else 12.5 + i,
+                charge=math.nan, capacity=math.nan, design_capacity=math.nan, percentage=0.5,
+                power_supply_status=2, power_supply_health=0, power_supply_technology=3, present=True,
+                cell_voltage=np.zeros(0, np.float32), cell_temperature=np.zeros(0, np.float32), location="id0",
+                serial_number="")
+            writer.write(conn, ns, ts.serialize_ros1(msg, "sensor_msgs/msg/BatteryState"))
+    ds = read_input(path)
+    cur = ds.get("current")
+    np.testing.assert_array_equal(cur.values[:, 0], -(12.5 + np.arange(3, 10)))
+    np.testing.assert_allclose(cur.t, 1.6e9 + 0.1 * np.arange(3, 10), atol=1e-6)
+    notes = "\n".join(ds.notes)
+    assert "/battery_state: dropped 3 of 10 messages (current not finite (NaN: not measured))" in notes
+    assert "7 of 7 samples negative" in notes and "check the sign" in notes
+
+
+def _first_anchor(s) -> float:
+    """The first tlog message with time_boot_ms: SCALED_PRESSURE or DISTANCE_SENSOR (inf: none)."""
+    return min([x.t[0] for x in (s.baro, s.range) if x is not None], default=math.inf)
+
+
+def test_tlog_gives_the_current_at_its_own_times(written):
+    """BATTERY_STATUS has no time field: the reader carries each record's timestamp onto the boot
+    clock from the last SCALED_PRESSURE / DISTANCE_SENSOR; that gives each reading its own stamp,
+    readings before the first such message are dropped (with a note)."""
+    out, s = written
+    ds = read_input(out / "session.tlog")
+    cur = ds.get("current")
+    kept = s.battery.t >= _first_anchor(s)
+    assert cur.source == "BATTERY_STATUS" and cur.units == "A" and cur.instance == 0 and cur.count == kept.sum()
+    np.testing.assert_allclose(cur.t, s.battery.t[kept], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cur.values[:, 0], s.battery.current_a[kept], rtol=0, atol=1e-9)  # cA exact
+    dropped = int((~kept).sum())
+    assert dropped == 0 or any(f"dropped {dropped} sample(s) with no earlier message with time_boot_ms" in n
+                               for n in ds.notes)
+
+
+@pytest.mark.parametrize("off", [["baro"], ["baro", "range"]])
+def test_tlog_current_anchored_by_the_range_finder_or_dropped(tmp_path, off):
+    """Barometer off: the range finder's DISTANCE_SENSOR (20 Hz) times the readings; the first ones,
+    before it, dropped; both off: nothing to time them by, all dropped, with a note."""
+    s = simulate_flight(cfg_of(duration_s=15, seed=9, laser={"enabled": False}, **{n: {"enabled": False} for n in off}))
+    write_tlog(tmp_path / "s.tlog", s)
+    ds = read_input(tmp_path / "s.tlog")
+    kept = s.battery.t >= _first_anchor(s)
+    if kept.any():
+        cur = ds.get("current")
+        np.testing.assert_allclose(cur.t, s.battery.t[kept], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(cur.values[:, 0], s.battery.current_a[kept], rtol=0, atol=1e-9)
+    else:
+        assert "current" not in ds.sensors()
+    if (~kept).any():
+        assert any(f"dropped {int((~kept).sum())} sample(s) with no earlier message with time_boot_ms" in n
+                   for n in ds.notes)
+    assert kept.any() == ("range" not in off)
+
+
+def test_bin_gives_the_current(written):
+    out, s = written
+    ds = read_input(out / "session.bin")
+    cur = ds.get("current")
+    assert cur.units == "A" and cur.source == "BAT@TimeUS" and cur.conversion == "none" and cur.instance == 0
+    np.testing.assert_allclose(cur.t, s.battery.t, rtol=0, atol=1e-12)  # whole ms: TimeUS exact
+    np.testing.assert_array_equal(cur.values[:, 0], _f32(s.battery.current_a))
+    assert not any("BATT_MONITOR" in n for n in ds.notes)
+
+
 def test_truth_files_carry_the_new_sensors(written):
     out, s = written
     truth = yaml.safe_load((out / "truth.yaml").read_text())
@@ -466,11 +664,19 @@ def test_truth_files_carry_the_new_sensors(written):
         assert key in truth["conventions"]
     assert "x-z plane" in truth["conventions"]["laser"] and "HIGHRES_IMU" in truth["conventions"]["tlog"]
     header = TRUTH_CSV_HEADER.split(",")
-    assert header[-4:] == ["baro_bias", "bmx", "bmy", "bmz"] and header[:20][-3:] == ["gps_bn", "gps_be", "gps_bd"]
+    assert header[-5:] == ["baro_bias", "bmx", "bmy", "bmz", "current"]
+    assert header[:20][-3:] == ["gps_bn", "gps_be", "gps_bd"]
     rows = np.loadtxt(out / "truth.csv", delimiter=",", skiprows=1)
     st = s.truth_at(s.gps_t)
     np.testing.assert_allclose(rows[:, 20], st.baro_bias, atol=1e-8)
     np.testing.assert_allclose(rows[:, 21:24], st.mag_bias, atol=1e-9)
+    np.testing.assert_allclose(rows[:, 24], _current_from_the_path(s, s.gps_t), rtol=1e-8)
+    assert truth["mag"]["motor_c"] == [0.0006, -0.0004, 0.001]
+    assert truth["battery"]["samples"] == len(s.battery.t) and truth["battery"]["hover_current_a"] == 21.0
+    for key in ("min", "max", "mean"):
+        assert truth["battery"]["current_a"][key] == pytest.approx(float(getattr(np, key)(s.battery.true_a)))
+    assert truth["battery"]["current_a"]["min"] == 1.0  # on the ground before the take-off
+    assert "battery" in truth["conventions"] and "BATTERY_STATUS" in truth["conventions"]["tlog"]
 
 
 def test_disabled_sensors_leave_no_trace(tmp_path):
@@ -479,9 +685,10 @@ def test_disabled_sensors_leave_no_trace(tmp_path):
     for name in ("session.tlog", "session.bag", "session.bin"):
         assert set(read_input(out / name).sensors()) == {"accel", "gyro", "gps", "gps_vel"}, name
     truth = yaml.safe_load((out / "truth.yaml").read_text())
-    assert not {"baro", "range", "laser", "mag", "scene"} & set(truth)
-    line = (out / "truth.csv").read_text().splitlines()[1]
-    assert line.endswith(",,,,")  # the new columns empty
+    assert not {"baro", "range", "laser", "mag", "battery", "scene"} & set(truth)
+    line = (out / "truth.csv").read_text().splitlines()[1].split(",")
+    assert line[20:24] == ["", "", "", ""]  # the sensors' columns empty
+    assert float(line[24]) == 1.0  # the true current (on the ground: idle_a) is truth, logged or not
 
 
 def test_ten_minute_bag_with_every_sensor_is_quick(tmp_path):
