@@ -100,8 +100,9 @@ baro:                           # d_baro = -p_z + b_baro + n, db_baro/dt = n_b (
   use: auto                     # auto: where the log has it; true: required; false: ignored
   sigma_m: auto                 # m, 1-sigma of a height: auto = from the readings' sample-to-sample scatter
   reference_pa: auto            # Pa, the pressure of height 0: auto = the mean of the first still period
-  temperature: auto             # ISA heights with the logged temperature at the reference (auto) or
-                                # the ISA's 15 degC (isa)
+  temperature: isa              # the air temperature for the ISA heights: isa = the ISA's at the take-off
+                                # altitude (288.15 K - 0.0065 K/m h); logged = the barometer's own reading
+                                # (a board runs warmer than the air: about 3 % of height per 10 K)
   spike_m: 3.0                  # m: a reading this far from the median of the second around it is dropped
   bias:
     prior_sigma_m: 20.0         # m, about the start value (the median of height + p_z)
@@ -163,8 +164,8 @@ laser:                          # 2D laser scanner measuring height (sensor_msgs
     prior_s: 0.0
     prior_sigma_s: 0.1
     max_sigma_s: 0.02
-  robust:
-    kernel: huber
+  robust:                       # obstacles: a redescending kernel lets a scan of a box go
+    kernel: cauchy
     k: 2.0
 
 mag:                            # m = R_bm^T R^T m_e + b_m + n, db_m/dt = n_b, after the bench calibration
@@ -184,6 +185,12 @@ mag:                            # m = R_bm^T R^T m_e + b_m + n, db_m/dt = n_b, a
   bias:                         # the in-flight hard iron left after the bench calibration
     prior_sigma: 0.3            # gauss, about zero
     random_walk: 0.001          # gauss/sqrt(s)
+  motor:                        # motor-current interference m += c I (I the battery current, A), as
+                                # ArduPilot's COMPASS_MOT (COMPASS_MOTCT 2): COMPASS_MOT_XYZ = -1000 R_bm c mGauss/A
+    estimate: auto              # auto: where the log has battery current, held at 0 when its sigma
+                                # exceeds max_sigma; true: required; false: no motor term
+    prior_sigma: 0.01           # gauss per ampere, about zero
+    max_sigma: 0.002            # gauss per ampere
   time_offset:
     estimate: false             # as for the barometer; false: held at prior_s
     prior_s: 0.0

@@ -154,7 +154,7 @@ class BaroConfig(Strict):
     use: Auto = "auto"
     sigma_m: Union[Literal["auto"], float] = "auto"
     reference_pa: Union[Literal["auto"], float] = "auto"
-    temperature: Literal["auto", "isa"] = "auto"
+    temperature: Literal["isa", "logged"] = "isa"
     spike_m: float = Field(3.0, gt=0)
     bias: BaroBiasConfig = Field(default_factory=BaroBiasConfig)
     time_offset: SensorOffsetConfig = Field(default_factory=lambda: SensorOffsetConfig(max_sigma_s=0.05))
@@ -197,7 +197,7 @@ class LaserConfig(Strict):
     off_plane_m: float = Field(0.3, gt=0)
     lever_arm: SensorLeverConfig = Field(default_factory=SensorLeverConfig)
     time_offset: SensorOffsetConfig = Field(default_factory=SensorOffsetConfig)
-    robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="huber", k=2.0))
+    robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="cauchy", k=2.0))
 
 
 class MagFieldConfig(Strict):
@@ -217,12 +217,19 @@ class MagBiasConfig(Strict):
     random_walk: float = Field(1.0e-3, gt=0)
 
 
+class MagMotorConfig(Strict):
+    estimate: Auto = "auto"
+    prior_sigma: float = Field(0.01, gt=0)
+    max_sigma: float = Field(0.002, gt=0)
+
+
 class MagConfig(Strict):
     use: Auto = "auto"
     sigma: Union[Literal["auto"], float] = "auto"
     field: MagFieldConfig = Field(default_factory=MagFieldConfig)
     rotation: MagRotationConfig = Field(default_factory=MagRotationConfig)
     bias: MagBiasConfig = Field(default_factory=MagBiasConfig)
+    motor: MagMotorConfig = Field(default_factory=MagMotorConfig)
     time_offset: SensorOffsetConfig = Field(default_factory=lambda: SensorOffsetConfig(estimate=False))
     robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="huber", k=2.0))
 

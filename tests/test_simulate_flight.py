@@ -433,7 +433,7 @@ def test_truth_files(written):
     text = (out / "truth.csv").read_text().splitlines()
     assert text[0] == TRUTH_CSV_HEADER
     rows = np.loadtxt(out / "truth.csv", delimiter=",", skiprows=1)
-    assert rows.shape == (len(s.gps_t), 24)
+    assert rows.shape == (len(s.gps_t), 25)
     np.testing.assert_allclose(rows[:, 0], s.gps_t, atol=1e-6)
     st = s.truth_at(s.gps_t)
     np.testing.assert_allclose(rows[:, 1:4], st.p, atol=1e-6)

@@ -44,6 +44,7 @@ from calibgraph.factors.magnetometer_flight import MagnetometerFlightFactor, Rot
 from calibgraph.factors.range_finder import RangeFinderFactor
 from calibgraph.factors.gps_position import GpsPositionFactor, Slot, measurement_data
 from calibgraph.factors.gps_velocity import GpsVelocityFactor
+from calibgraph.errors import ObservabilityError
 from calibgraph.graph import Covariances, Graph
 from calibgraph.pipelines.stages.flight_data import FlightData, interval_mean
 from calibgraph.pipelines.stages.flight_init import Start
@@ -94,6 +95,8 @@ class Constant:
     estimate: object = "auto"  # True, False or "auto": held when the flight leaves it undetermined
     max_sigma: float = np.inf
     per_axis: bool = False  # "auto" holds the weak axes only (lever arms)
+    always_held: tuple[bool, ...] = ()  # axes held at the prior by design, and why
+    held_why: str = ""
 
     @property
     def rotation(self) -> bool:
@@ -244,7 +247,7 @@ class FlightGraphBuilder:
         segments = int(self.segment[-1]) + 1
         for s in range(segments):  # one copy of each constant per segment, tied (see SEGMENT_S)
             if free.lever_arm:
-                graph.insert(L(s), _start(values, L(s), lever_prior))
+                graph.insert(L(s), _held_at_prior(_start(values, L(s), lever_prior), lever_prior, free.lever_axes))
                 if s:
                     graph.add("tie", gtsam.BetweenFactorPoint3(L(s - 1), L(s), np.zeros(3), TIE_LEVER))
             if free.time_offset:
@@ -332,7 +335,7 @@ class FlightGraphBuilder:
                         graph.add("tie", gtsam.BetweenFactorRot3(c.key(s_ - 1), key, gtsam.Rot3(),
                                                                  gtsam.noiseModel.Diagonal.Sigmas(tie)))
                 else:
-                    graph.insert(key, _start(values, key, c.prior.copy()))
+                    graph.insert(key, _held_at_prior(_start(values, key, c.prior.copy()), c.prior, axes))
                     if s_:
                         graph.add("tie", gtsam.BetweenFactorVector(c.key(s_ - 1), key, np.zeros(c.dim),
                                                                    gtsam.noiseModel.Diagonal.Sigmas(tie)))
@@ -419,10 +422,11 @@ class FlightGraphBuilder:
             for k, rows in zip(*_batches(m.t, kt)):
                 self.sample_t["mag"].append(m.t[rows])
                 noise = _robust(gtsam.noiseModel.Isotropic.Sigma(3 * len(rows), m.sigma), mcfg.robust)
+                motor = {} if m.current is None else {"motor": slots["mag.motor"][seg[k]], "current": m.current[rows]}
                 graph.add("mag", MagnetometerFlightFactor(
                     X(k), slots["mag.field"][seg[k]], Slot.of(sym(MAG_BIAS, k), np.zeros(3)),
                     slots["mag.rotation"][seg[k]], slots["mag.time_offset"][seg[k]], m.t[rows] - kt[k], m.m[rows],
-                    self.w_k[k], noise).gtsam_factor())
+                    self.w_k[k], noise, **motor).gtsam_factor())
 
 
 def aiding_constants(aid: Aiding, cfg) -> dict[str, Constant]:
@@ -440,9 +444,11 @@ def aiding_constants(aid: Aiding, cfg) -> dict[str, Constant]:
             continue
         scfg = getattr(cfg, sensor)
         lcfg = scfg.lever_arm
-        out[f"{sensor}.lever_arm"] = Constant(f"{sensor}.lever_arm", char.upper(), np.asarray(lcfg.prior, float),
-                                              np.full(3, lcfg.prior_sigma_m), lcfg.estimate, lcfg.max_sigma_m,
-                                              per_axis=True)
+        out[f"{sensor}.lever_arm"] = Constant(
+            f"{sensor}.lever_arm", char.upper(), np.asarray(lcfg.prior, float), np.full(3, lcfg.prior_sigma_m),
+            lcfg.estimate, lcfg.max_sigma_m, per_axis=True, always_held=(False, False, True),
+            held_why="z held at the prior: the sensor's height in the body and the ground's height are one unknown "
+                     "(give it in lever_arm.prior)")
         offset(f"{sensor}.time_offset", char, scfg.time_offset)
     if (aid.range is not None or aid.laser is not None) and cfg.range.ground.model == "constant":
         out["range.ground"] = Constant("range.ground", "z", np.zeros(1), np.array([cfg.range.ground.prior_sigma_m]),
@@ -457,6 +463,9 @@ def aiding_constants(aid: Aiding, cfg) -> dict[str, Constant]:
                                        np.full(3, np.radians(rcfg.prior_sigma_deg)), rcfg.estimate,
                                        np.radians(rcfg.max_sigma_deg))
         offset("mag.time_offset", "m", mcfg.time_offset)
+        if aid.mag.current is not None:
+            out["mag.motor"] = Constant("mag.motor", "c", np.zeros(3), np.full(3, mcfg.motor.prior_sigma),
+                                        mcfg.motor.estimate, mcfg.motor.max_sigma)
     return out
 
 
@@ -495,6 +504,11 @@ def chronological(graph: Graph, fix_keyframe: np.ndarray, segment: np.ndarray, c
     return order
 
 
+def _held_at_prior(value: np.ndarray, prior: np.ndarray, axes) -> np.ndarray:
+    """A start value whose held axes are at the prior (a held axis has a stiff prior there)."""
+    return np.where(np.asarray(axes, bool), value, prior)
+
+
 def _start(values: gtsam.Values | None, key: int, default: np.ndarray) -> np.ndarray:
     return values.atVector(key) if values is not None and values.exists(key) else default
 
@@ -512,59 +526,113 @@ def _wanted(setting) -> bool:
     return setting is not False
 
 
+def constant_sigmas(result: SolveResult, ordering: list[int], keys: list[int]) -> dict[int, np.ndarray]:
+    """1-sigma of a few variables (the constants' copies of the last segment, which the
+    chronological order eliminates last) from a multifrontal QR elimination of the final
+    linearisation: their marginals come from the root cliques, without the full covariance
+    recovery."""
+    order = _order(ordering)
+    for qr in (False, True):  # GTSAM's default (Cholesky where it can): 3x faster; QR where it fails
+        try:
+            tree = (result.linearized.eliminateMultifrontal(order, gtsam.EliminateQR) if qr else
+                    result.linearized.eliminateMultifrontal(order))
+            out = {k: np.sqrt(np.clip(np.diag(tree.marginalCovariance(k)), 0.0, None)) for k in keys}
+        except RuntimeError as exc:
+            error = exc
+            continue
+        if all(np.all(np.isfinite(v)) for v in out.values()):
+            return out
+    raise ObservabilityError(f"the flight graph is not determined by the data ({' '.join(str(error).split())[:200]})"
+                             if "error" in locals() else "the flight graph is not determined by the data") from None
+
+
+def _order(keys: list[int]) -> gtsam.Ordering:
+    order = gtsam.Ordering()
+    for key in keys:
+        order.push_back(key)
+    return order
+
+
+def hold(graph: Graph, values: gtsam.Values, keys: list[int], prior, axes, sigma: np.ndarray) -> None:
+    """Hold the ``axes`` (bool per axis) of a constant at ``prior``: each tied copy's value there
+    reset, and a prior of ``sigma`` x 1e-6 on those axes of the first copy (the other axes free)."""
+    axes = np.asarray(axes, bool)
+    rotation = np.shape(prior) == (3, 3)
+    for key in keys:
+        if rotation:
+            values.update(key, gtsam.Rot3(prior))
+        else:
+            values.update(key, np.where(axes, prior, values.atVector(key)))
+    sig = np.where(axes, np.asarray(sigma, float) * 1e-6, 1e9)
+    noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
+    graph.add("hold", gtsam.PriorFactorRot3(keys[0], gtsam.Rot3(prior), noise) if rotation else
+              gtsam.PriorFactorVector(keys[0], np.asarray(prior, float).copy(), noise))
+
+
 def solve(data: FlightData, start: Start, cfg, aid: Aiding | None = None) -> FlightSolution:
     """Solve; where the flight leaves a lever arm, a time offset or another constant undetermined
-    (sigma above its ``max_sigma``) and the config says ``auto``, hold it at its prior and solve
-    again."""
+    (sigma above its ``max_sigma``) and the config says ``auto``, hold it at its prior (a stiff
+    prior on the held axes, their values reset) and solve again from the solution."""
     builder = FlightGraphBuilder(data, start, cfg, aid)
     gcfg = cfg.gps
     free = Free(_wanted(gcfg.lever_arm.estimate), _wanted(gcfg.time_offset.estimate))
-    free.sensors = {c.name: (_wanted(c.estimate),) * c.dim for c in builder.constants.values()}
+    free.sensors = {c.name: tuple(_wanted(c.estimate) and not (c.always_held and c.always_held[i])
+                                  for i in range(c.dim)) for c in builder.constants.values()}
     chars = [c.char for c in builder.constants.values()]
+    graph = builder.build(free)
+    log.info("  graph: %d keyframes, %d factors (%s)", len(start.keyframes), graph.graph.size(),
+             ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
+    order = chronological(graph, start.fix_keyframe, builder.segment, builder.chains, chars)
 
-    def solve_once(free: Free, values: gtsam.Values | None, label: str):
-        graph = builder.build(free, values)
-        if values is None:
-            log.info("  graph: %d keyframes, %d factors (%s)", len(start.keyframes), graph.graph.size(),
-                     ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
-        order = chronological(graph, start.fix_keyframe, builder.segment, builder.chains, chars)
-        result = graph.solve(max_iterations=cfg.solver.max_iterations,
-                             relative_tolerance=cfg.solver.relative_tolerance, label=label, ordering=order)
-        return graph, result, Covariances(result, ordering=order)
+    def run(values: gtsam.Values | None, label: str) -> SolveResult:
+        return graph.solve(max_iterations=cfg.solver.max_iterations, relative_tolerance=cfg.solver.relative_tolerance,
+                           label=label, ordering=order, values=values)
 
-    graph, result, cov = solve_once(free, None, "flight graph")
-    held: dict[str, str] = {}
-    if free.lever_arm:
-        s = cov.sigma(LEVER)
-        weak = s > gcfg.lever_arm.max_sigma_m
-        if gcfg.lever_arm.estimate == "auto" and weak.any():
-            axes = ", ".join("xyz"[i] for i in np.flatnonzero(weak))
-            held["lever_arm"] = (f"{axes} not observable in this flight (sigma {np.array2string(s, precision=3)} m, "
-                                 f"above {gcfg.lever_arm.max_sigma_m:g} m: too few turns and tilts); held at the prior")
-            free.lever_axes = tuple(bool(x) for x in ~weak)
-    if free.time_offset:
-        s = cov.sigma(OFFSET)
-        if gcfg.time_offset.estimate == "auto" and s.max() > gcfg.time_offset.max_sigma_s:
-            held["time_offset"] = (f"not observable in this flight (sigma {s[0]:.3g} s above "
-                                   f"{gcfg.time_offset.max_sigma_s:g} s: too little speed and acceleration); held at "
-                                   "its prior")
+    result = run(None, "flight graph")
+    segments = int(builder.segment[-1]) + 1
+    last = segments - 1
+    checks: list[tuple[str, list[int], object, np.ndarray, float, bool, bool]] = []  # name, copies, prior, ...
+    if free.lever_arm and gcfg.lever_arm.estimate == "auto":
+        checks.append(("lever_arm", [L(s_) for s_ in range(segments)], np.asarray(gcfg.lever_arm.prior, float),
+                       np.full(3, gcfg.lever_arm.prior_sigma_m), gcfg.lever_arm.max_sigma_m, True, False))
+    if free.time_offset and gcfg.time_offset.estimate == "auto":
+        checks.append(("time_offset", [D(s_) for s_ in range(segments)], np.array([gcfg.time_offset.prior_s]),
+                       np.array([gcfg.time_offset.prior_sigma_s]), gcfg.time_offset.max_sigma_s, False, False))
     for c in builder.constants.values():
-        if c.estimate != "auto" or not any(free.sensors[c.name]):
+        if c.estimate == "auto" and any(free.sensors[c.name]):
+            checks.append((c.name, [c.key(s_) for s_ in range(segments)], c.prior, c.sigma, c.max_sigma, c.per_axis,
+                           c.rotation))
+    sigmas = constant_sigmas(result, order, [copies[last] for _, copies, *_ in checks]) if checks else {}
+    held: dict[str, str] = {}
+    values = gtsam.Values(result.values)
+    for name, copies, prior, prior_sigma, max_sigma, per_axis, rotation in checks:
+        s = sigmas[copies[last]]
+        weak = s > max_sigma if per_axis else np.full(len(s), s.max() > max_sigma)
+        if name in free.sensors:
+            weak &= np.asarray(free.sensors[name], bool)  # an axis held by design is not weak, it is held
+        if not weak.any():
             continue
-        s = cov.sigma(c.key(0))
-        unit, scale = ("deg", np.degrees(1.0)) if c.rotation else (("s", 1.0) if c.name.endswith("time_offset")
-                                                                   else ("m", 1.0))
-        weak = s > c.max_sigma if c.per_axis else np.full(c.dim, s.max() > c.max_sigma)
-        if weak.any():
-            what = (", ".join("xyz"[i] for i in np.flatnonzero(weak)) + " not observable" if c.per_axis and not weak.all()
-                    else "not observable")
-            held[c.name] = (f"{what} in this flight (sigma {np.array2string(s * scale, precision=3)} {unit}, above "
-                            f"{c.max_sigma * scale:g} {unit}); held at the prior")
-            free.sensors[c.name] = tuple(bool(x) for x in ~weak)
+        unit, scale = ("deg", np.degrees(1.0)) if rotation else (("s", 1.0) if name.endswith("time_offset") else
+                                                                   ("m", 1.0))
+        what = (", ".join("xyz"[i] for i in np.flatnonzero(weak)) + " not observable" if per_axis and not weak.all()
+                else "not observable")
+        why = {"lever_arm": ": too few turns and tilts", "time_offset": ": too little speed and acceleration"}.get(name, "")
+        held[name] = (f"{what} in this flight (sigma {np.array2string(s * scale, precision=3)} {unit}, above "
+                      f"{max_sigma * scale:g} {unit}{why}); held at the prior")
+        hold(graph, values, copies, prior, weak, prior_sigma)
+        if name == "lever_arm":
+            free.lever_axes = tuple(bool(x) for x in ~weak)
+            free.lever_arm = any(free.lever_axes)
+        elif name == "time_offset":
+            free.time_offset = False
+        else:
+            free.sensors[name] = tuple(bool(x) for x in ~weak)
     if held:
         for name, why in held.items():
             log.warning("calibgraph: warning: %s %s", name if "." in name else f"gps.{name}", why)
-        free = Free(free.lever_arm and any(free.lever_axes), free.time_offset and "time_offset" not in held,
-                    free.lever_axes, free.sensors)
-        graph, result, cov = solve_once(free, result.values, "flight graph, held")
+        result = run(values, "flight graph, held")
+    for c in builder.constants.values():  # the axes held by design say so too
+        if c.held_why and _wanted(c.estimate):
+            held[c.name] = (held[c.name] + "; " if c.name in held else "") + c.held_why
+    cov = Covariances(result, ordering=order)
     return FlightSolution(graph, result, cov, free, start.keyframes, start.fix_keyframe, held, builder=builder)

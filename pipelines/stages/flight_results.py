@@ -405,6 +405,19 @@ def aiding_sections(sol: FlightSolution, data: FlightData, st) -> dict:
         }
         if "mag.rotation" in sol.held:
             entry["R_note"] = sol.held["mag.rotation"]
+        if "mag.motor" in sol.builder.constants:
+            c, c_s, c_est = constant(sol, "mag.motor")
+            entry["motor"] = {
+                "c_per_ampere": [float(x) for x in c], "c_sigma": [float(x) for x in c_s],
+                "estimated": bool(c_est.any()), "current_stream": m.current_stream,
+                "current_range_a": [float(m.current.min()), float(m.current.max())],
+                "ardupilot_COMPASS_MOT_mgauss_per_a": [float(x) for x in -1000.0 * R @ c],
+                "model": "m = R_bm^T R^T m_e + b + c I (magnetometer frame, units per ampere); ArduPilot adds "
+                         "COMPASS_MOT * I to the rotated field (COMPASS_MOTCT 2), so COMPASS_MOT = -1000 R_bm c (mGauss/A, "
+                         "for readings in gauss)",
+            }
+            if "mag.motor" in sol.held:
+                entry["motor"]["note"] = sol.held["mag.motor"]
         out["mag"] = entry
     agreement = range_vs_baro(sol, st)
     if agreement:
@@ -450,7 +463,14 @@ def range_vs_baro(sol: FlightSolution, st) -> dict | None:
         if rh is None:
             continue
         t, h = rh
-        inside = (t >= tb[0]) & (t <= tb[-1])
+        # the samples the graph took as the ground (not a box under the vehicle, not an outlier)
+        res = batch_residuals(sol, group)
+        ratio = np.abs(res["raw"][:, 0] / res["sigma"][:, 0])
+        stamps, first = np.unique(res["t"], return_inverse=True)
+        typical = np.array([np.median(ratio[first == i]) for i in range(len(stamps))]) if group == "laser" else None
+        good = stamps[typical < 3.0] if typical is not None else res["t"][ratio < 3.0]
+        ground = np.isin(t + constant(sol, f"{group}.time_offset")[0][0], good)
+        inside = (t >= tb[0]) & (t <= tb[-1]) & ground
         if inside.sum() < 10:
             continue
         x, y = h[inside], np.interp(t[inside], tb, hb)
@@ -460,7 +480,8 @@ def range_vs_baro(sol: FlightSolution, st) -> dict | None:
         out[f"{group}_vs_baro"] = {
             "slope": float(coef[0]), "offset_m": float(coef[1]), "residual_rms_m": float(_rms(resid)),
             "samples": int(inside.sum()),
-            "relation": f"barometer height (bias removed) = slope * {group} height above the ground + offset_m",
+            "relation": f"barometer height (bias removed) = slope * {group} height above the ground + offset_m, "
+                        "over the samples that fit the ground plane (within 3 sigma)",
         }
     return out or None
 
@@ -476,23 +497,23 @@ def information_shares(sol: FlightSolution) -> dict | None:
     if len(groups) < 2:
         return None
     pose_keys = {X(k): k for k in range(len(sol.keyframes))}
+    linear = sol.result.linearized  # the factors' whitened Jacobians at the solution, in the graph's order
+    tangent = values.localCoordinates(values)
     ups = {}
     height, yaw = {}, {}
     for g in groups:
         hz = yw = 0.0
         for i in sol.graph.groups[g]:
-            f = sol.graph.graph.at(i)
-            keys = list(f.keys())
+            jf = linear.at(i)
+            keys = list(jf.keys())
             pose = next((key for key in keys if key in pose_keys), None)
             if pose is None:
                 continue
             if pose not in ups:
                 ups[pose] = values.atPose3(pose).rotation().matrix()[2]  # R^T e_z: world z in the body
-            jf = f.linearize(values)
             A = jf.jacobian()[0]
-            # the pose's columns: the factor's keys in order, each its variable's dimension
-            dims = [_dim(values, key) for key in jf.keys()]
-            start = sum(dims[:list(jf.keys()).index(pose)])
+            dims = [tangent.at(key).size for key in keys]
+            start = sum(dims[:keys.index(pose)])
             J = A[:, start:start + 6]
             n = ups[pose]
             hz += float(np.sum((J[:, 3:] @ n) ** 2))
@@ -505,15 +526,3 @@ def information_shares(sol: FlightSolution) -> dict | None:
         "note": "direct information (whitened J^T J at the solution) on the keyframes' height and yaw, summed over "
                 "the flight, as a share of the absolute sensors' total; the IMU's part (relative motion) is not counted",
     }
-
-
-def _dim(values: gtsam.Values, key: int) -> int:
-    ch = chr(gtsam.Symbol(key).chr())
-    if ch == "X":
-        return 6
-    if ch == "B":
-        return 6
-    try:
-        return int(len(values.atVector(key)))
-    except Exception:  # a Rot3
-        return 3

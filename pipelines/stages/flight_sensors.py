@@ -3,8 +3,10 @@ distances, 2D laser scans and magnetometer readings, cleaned, with what was drop
 
 - Barometer: pressure to height above the reference pressure ``P_ref`` (the mean of the first
   still period) with the ISA troposphere, ``h = (T_ref / L) (1 - (P / P_ref)^(R L / (g M)))``,
-  ``L = 0.0065 K/m``, ``R = 8.31446 J/(mol K)``, ``M = 0.0289644 kg/mol``; ``T_ref`` the logged
-  temperature at the reference (``baro.temperature: auto``) or the ISA's 288.15 K. Pressure
+  ``L = 0.0065 K/m``, ``R = 8.31446 J/(mol K)``, ``M = 0.0289644 kg/mol``; ``T_ref`` the ISA's
+  temperature at the take-off altitude, ``288.15 K - L h`` (``baro.temperature: isa``; h the first
+  fix's height), or the logged temperature there (``logged``: a board's sensor reads warmer than
+  the air, which scales every height by ``T_ref / T_air``, about 3 % per 10 K). Pressure
   spikes (a sample more than ``baro.spike_m`` from the median of the second around it) dropped.
 - Range finder: the readings within ``[range.min_m, range.max_m]``; its boresight in the body is
   ``R_s e_z`` (``range.rpy_deg``), which must point down.
@@ -103,6 +105,8 @@ class MagData:
     R_bm: np.ndarray  # start of the magnetometer-to-body rotation
     calibration: str
     stream: str
+    current: np.ndarray | None = None  # battery current at each sample, A (the motor term)
+    current_stream: str | None = None
 
 
 @dataclass
@@ -172,11 +176,15 @@ def prepare_baro(dataset: Dataset, data: FlightData, still, cfg, aid: Aiding) ->
         aid.notes.append(f"barometer reference pressure {p_ref:.1f} Pa, the mean of {where}")
     else:
         p_ref = float(cfg.reference_pa)
-    t_ref = ISA_T0
-    if cfg.temperature == "auto" and np.isfinite(temp[ref]).any():
+    t_ref = ISA_T0 - ISA_L * data.origin.h_m
+    if cfg.temperature == "logged":
+        if not np.isfinite(temp[ref]).any():
+            raise InputError(s.path, "baro.temperature is logged but the barometer stream has no temperature",
+                             hint="set baro.temperature: isa")
         t_ref = float(np.nanmean(temp[ref])) + 273.15
-        aid.notes.append(f"barometer heights with the logged temperature at the reference, {t_ref - 273.15:.1f} degC "
-                         "(a board reads warmer than the air: barometer.temperature: isa takes 15 degC)")
+    aid.notes.append(f"barometer heights with {t_ref - 273.15:.1f} degC at the reference ("
+                     + ("the logged temperature" if cfg.temperature == "logged" else
+                        f"the ISA at the take-off's {data.origin.h_m:.0f} m") + ")")
     h = isa_height(pa, p_ref, data.gravity, t_ref)
     rate = 1.0 / float(np.median(np.diff(t)))
     med = rolling_median(h, max(int(round(0.5 * rate)), 2))
@@ -367,6 +375,15 @@ def prepare_mag(dataset: Dataset, data: FlightData, cfg, prior: Path | None, aid
     else:
         f, field_source = np.array([norm, 0.0, 0.0]), "estimated (no model)"
     aid.mag = MagData(t, m, sigma, units, f, field_source, R_bm, source, _label(s))
+    if cfg.motor.estimate is not False:
+        cur = _stream(dataset, "current", cfg.motor.estimate)
+        if cur is not None:
+            ok = np.isfinite(cur.t) & np.isfinite(cur.values[:, 0])
+            if ok.sum() >= 10:
+                aid.mag.current = np.interp(t, cur.t[ok], cur.values[ok, 0])
+                aid.mag.current_stream = _label(cur)
+                aid.notes.append(f"magnetometer: motor-current interference from {_label(cur)} "
+                                 f"({cur.values[ok, 0].min():.1f} to {cur.values[ok, 0].max():.1f} A)")
 
 
 def prepare(dataset: Dataset, data: FlightData, still, cfg, mag_prior: Path | None) -> Aiding:
