@@ -3,10 +3,11 @@ C++ Levenberg-Marquardt on the same problem.
 
     .venv/bin/python bench/flight.py [--minutes 1 2 5 10] [--repeat 2] [--process-repeat 2] [--work DIR]
 
-1. The whole process on the longest flight, ``calibgraph run flight --input session.tlog --out DIR
+1. The whole process on the longest IMU + GPS flight, ``calibgraph run flight --input session.tlog --out DIR
    --set report.plots=false --set gps.sigma_h_m=0.15 --set gps.sigma_v_m=0.3``: wall time and peak
    memory of the child (``ru_maxrss`` from ``os.wait4``) against the targets, and the same run in
-   process, stage by stage.
+   process, stage by stage. 1b: the same on a flight with every aiding sensor (a ROS bag: barometer,
+   range finder, laser scans, magnetometer, battery current).
 2. Levenberg-Marquardt on the pipeline's graph (lever arm, time offset, receiver bias free) at each
    flight length: time per iteration split into linearize, damping, sparse solve, retract and error,
    and divided by the minutes flown (a constant column is linear growth); then the other parts of
@@ -44,10 +45,14 @@ from time import perf_counter
 
 import numpy as np
 
-TARGET_PROCESS_S = 10.0  # the whole `calibgraph run flight` on a 10-minute flight
+TARGET_PROCESS_S = 10.0  # the whole `calibgraph run flight` on a 10-minute flight (IMU + GPS)
+TARGET_ALL_S = 15.0  # ... with every aiding sensor (50 Hz barometer, 20 Hz range finder, 10 Hz laser scans of
+                     # 180 beams, 50 Hz magnetometer, 10 Hz battery current), from a ROS bag
 TARGET_RSS_BYTES = 1e9  # ... in under 1 GB
 TARGET_RATIO = 1.5  # calibgraph's solve within 1.5x of GTSAM's C++ LM where the models coincide
 OVERRIDES = ["report.plots=false", "gps.sigma_h_m=0.15", "gps.sigma_v_m=0.3"]
+# the simulator's aiding sensors off: sections 1-4 time the IMU + GPS graph
+NO_AIDING = [f"{name}.enabled=false" for name in ("baro", "range", "laser", "mag", "battery")]
 SAME = ["gps.bias.model=none"]  # with Free(False, False) and the default priors (0): calibgraph's model = GTSAM's
 
 
@@ -222,19 +227,21 @@ class Problem:
     times: dict[str, float]
 
 
-def simulate(work: Path, minutes: float, fresh: bool) -> Path:
+def simulate(work: Path, minutes: float, fresh: bool, aiding: bool = False) -> Path:
+    """The simulated flight's log, kept in ``work``: a tlog of IMU + GPS, or (``aiding``) a ROS bag
+    with every sensor (the laser scanner exists in bags only)."""
     from calibgraph import __version__
     from calibgraph.simulate_flight import simulate_flight_from_config
 
-    folder = work / f"flight_{minutes:g}min"
-    stamp = work / f"flight_{minutes:g}min.stamp"
-    overrides = [f"duration_s={60 * minutes:g}", "outputs=[tlog]"]
+    name = f"flight_{minutes:g}min" + ("_all" if aiding else "")
+    folder, stamp = work / name, work / f"{name}.stamp"
+    overrides = [f"duration_s={60 * minutes:g}"] + (["outputs=[bag]"] if aiding else ["outputs=[tlog]"] + NO_AIDING)
     want = f"{' '.join(overrides)} calibgraph {__version__}"
-    tlog = folder / "session.tlog"
-    if fresh or not tlog.exists() or not stamp.exists() or stamp.read_text() != want:
+    log = folder / ("session.bag" if aiding else "session.tlog")
+    if fresh or not log.exists() or not stamp.exists() or stamp.read_text() != want:
         simulate_flight_from_config("simulate_flight", folder, overrides)
         stamp.write_text(want)
-    return tlog
+    return log
 
 
 def load_problem(tlog: Path, minutes: float) -> Problem:
@@ -364,11 +371,11 @@ def patched(obj, name: str, value):
             delattr(obj, name)
 
 
-def run_process(tlog: Path, out: Path) -> tuple[float, int]:
+def run_process(tlog: Path, out: Path, overrides: list[str] = OVERRIDES) -> tuple[float, int]:
     """Wall time and peak resident memory (bytes) of one `calibgraph run flight` child."""
     exe = Path(sys.executable).parent / "calibgraph"
     cmd = [str(exe), "run", "flight", "--input", str(tlog), "--out", str(out)]
-    for s in OVERRIDES:
+    for s in overrides:
         cmd += ["--set", s]
     with tempfile.TemporaryFile() as err:
         t0 = perf_counter()
@@ -382,7 +389,8 @@ def run_process(tlog: Path, out: Path) -> tuple[float, int]:
     return wall, usage.ru_maxrss * 1024  # Linux: kilobytes
 
 
-def run_in_process(tlog: Path, out: Path) -> tuple[float, dict[str, float], dict[str, int]]:
+def run_in_process(tlog: Path, out: Path, overrides: list[str] = OVERRIDES
+                   ) -> tuple[float, dict[str, float], dict[str, int]]:
     """`calibgraph.runner.run` as the CLI calls it, with the stages and the parts of the solve stage
     timed (wrapped in place for this run only)."""
     from calibgraph import graph as graph_mod
@@ -415,9 +423,54 @@ def run_in_process(tlog: Path, out: Path) -> tuple[float, dict[str, float], dict
         for p in patches:
             stack.enter_context(patched(*p))
         t0 = perf_counter()
-        runner.run("flight", [runner.InputSpec(tlog)], out, OVERRIDES)
+        runner.run("flight", [runner.InputSpec(tlog)], out, overrides)
         total = perf_counter() - t0
     return total, dict(spent), dict(calls)
+
+
+def process_rows(spent: dict[str, float], calls: dict[str, int], wall: float, what: str) -> list[list]:
+    """The in-process run's time by stage and by the parts of the solve stage, as table rows."""
+    inner = {"stage: flight graph": ["preintegration (FlightGraphBuilder)", "graph build", "LM solve (Graph.solve)",
+                                     "covariances (graph.Covariances)"],
+             "stage: results": ["states and sigmas (flight_results.states)"]}
+    rows = [[f"read inputs ({what})", f3(spent["read inputs"]), f"{spent['read inputs'] / wall:.0%}"]]
+    for key in [k for k in spent if k.startswith("stage: ")]:
+        rows.append([key, f3(spent[key]), f"{spent[key] / wall:.0%}"])
+        sub = 0.0
+        for part in inner.get(key, ()):
+            if part in spent:
+                n = calls[part]
+                rows.append([f"  {part}" + (f" x{n}" if n > 1 else ""), f3(spent[part]), f"{spent[part] / wall:.0%}"])
+                sub += spent[part]
+        if key in inner:
+            rows.append(["  rest of the stage", f3(spent[key] - sub), f"{(spent[key] - sub) / wall:.0%}"])
+    return rows
+
+
+def all_sensors(args, minutes: float) -> None:
+    """1b. The whole process on a flight with every aiding sensor, against TARGET_ALL_S."""
+    bag = simulate(args.work, minutes, args.fresh, aiding=True)
+    walls, rss = [], []
+    for i in range(args.process_repeat):
+        out = args.work / f"out-all-{i}"
+        wall, peak = run_process(bag, out)
+        shutil.rmtree(out, ignore_errors=True)
+        walls.append(wall)
+        rss.append(peak)
+    wall_med = statistics.median(walls)
+    table(["what", "median", "best", "target", "met"],
+          [["wall time, s", f3(wall_med), f3(min(walls)), f"< {TARGET_ALL_S:g}", "yes" if wall_med < TARGET_ALL_S else "NO"],
+           ["peak memory (ru_maxrss), MB", f"{max(rss) / 1e6:.0f}", f"{min(rss) / 1e6:.0f}",
+            f"< {TARGET_RSS_BYTES / 1e6:.0f}", "yes" if max(rss) < TARGET_RSS_BYTES else "NO"]],
+          f"1b. Whole process with every aiding sensor: the {minutes:g}-minute flight as a ROS bag (50 Hz barometer, "
+          "20 Hz range finder, 10 Hz laser scans of 180 beams, 50 Hz magnetometer, 10 Hz battery current; "
+          f"{args.process_repeat} runs)")
+    out = args.work / "out-all-inprocess"
+    total, spent, calls = run_in_process(bag, out)
+    shutil.rmtree(out, ignore_errors=True)
+    rows = process_rows(spent, calls, wall_med, "the bag")
+    rows.append(["in process, runner.run total", f3(total), f"{total / wall_med:.0%}"])
+    table(["part", "s", "of process"], rows, "   the same run in process, by part (one run):")
 
 
 # ------------------------------------------------------------------------------------------------- main
@@ -435,6 +488,8 @@ def main() -> int:
                              "(it copies the Values into every CustomFactor call: quadratic)")
     parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "calibgraph-bench-flight")
     parser.add_argument("--fresh", action="store_true", help="simulate the flights again")
+    parser.add_argument("--all-sensors-minutes", type=float, default=10.0,
+                        help="the flight with every aiding sensor (section 1b; 0: skip it)")
     args = parser.parse_args()
     minutes = sorted(set(args.minutes))
     longest = minutes[-1]
@@ -488,24 +543,12 @@ def main() -> int:
                     for _ in range(3))
     rows = [["interpreter start and imports (python -c 'import calibgraph.runner ...')", f3(t_imports),
              f"{t_imports / wall_med:.0%}"]]
-    stage_keys = [k for k in spent if k.startswith("stage: ")]
-    inner = {"stage: flight graph": ["preintegration (FlightGraphBuilder)", "graph build", "LM solve (Graph.solve)",
-                                     "covariances (graph.Covariances)"],
-             "stage: results": ["states and sigmas (flight_results.states)"]}
-    rows.append(["read inputs (the tlog)", f3(spent["read inputs"]), f"{spent['read inputs'] / wall_med:.0%}"])
-    for key in stage_keys:
-        rows.append([key, f3(spent[key]), f"{spent[key] / wall_med:.0%}"])
-        sub = 0.0
-        for part in inner.get(key, ()):
-            if part in spent:
-                n = calls[part]
-                rows.append([f"  {part}" + (f" x{n}" if n > 1 else ""), f3(spent[part]),
-                             f"{spent[part] / wall_med:.0%}"])
-                sub += spent[part]
-        if key in inner:
-            rows.append(["  rest of the stage", f3(spent[key] - sub), f"{(spent[key] - sub) / wall_med:.0%}"])
+    rows += process_rows(spent, calls, wall_med, "the tlog")
     rows.append(["in process, runner.run total", f3(total_in), f"{total_in / wall_med:.0%}"])
     table(["part", "s", "of process"], rows, "   the same run in process, by part (one run):")
+
+    if args.all_sensors_minutes > 0:
+        all_sensors(args, args.all_sensors_minutes)
 
     # 2 and 3: per flight length ---------------------------------------------------------------------
     import inspect

@@ -29,6 +29,8 @@ input:
 
 keyframes:
   rate_hz: 10.0       # states at least this often; every GPS fix also gets a keyframe
+  aiding_knot_s: 1.0  # s between the aiding sensors' random-walk states (barometer and magnetometer
+                      # biases, ground height): the keyframes in between share the earlier one
 
 imu:
   # Continuous-time noise of the calibrated readings (datasheet or Allan variance), or auto: from

@@ -114,7 +114,7 @@ class MagnetometerFlightFactor(Factor):
     def evaluate(self, values: gtsam.Values) -> np.ndarray:
         """The C++ output (3n, 17): error, then d/dpose, d/dm_e, d/db, d/dR_bm, d/dδt; with the
         motor term (3n, 20), then d/dc."""
-        motor = {} if self.motor is None else {"c": rows(self.motor.read(values), 3), "current": self.current}
+        motor = {} if self.motor is None else {"c": self.motor.read(values), "current": self.current}
         return _core.mag_field(
             values.atPose3(self.pose).matrix(), self.field.read(values), self.bias.read(values),
             self.rotation.read(values), float(self.time_offset.read(values)[0]), self.omega, self.tau0, self.m,

@@ -52,6 +52,7 @@ Auto = Union[Literal["auto"], bool]
 
 class KeyframeConfig(Strict):
     rate_hz: float = Field(10.0, gt=0, le=200)
+    aiding_knot_s: float = Field(1.0, gt=0)
 
 
 class StillConfig(Strict):

@@ -179,6 +179,11 @@ class FlightGraphBuilder:
         self.segment = ((kt - kt[0]) // SEGMENT_S).astype(int)  # each keyframe's segment
         self.df_k = force_rate(data, kt)
         self.constants = aiding_constants(self.aid, cfg)
+        # the aiding sensors' random-walk states (barometer and magnetometer bias, ground height)
+        # live on knots: a bias moves less than its sensor's noise in a second, and one state a
+        # keyframe would triple the graph's variables for nothing the data can tell
+        self.knot = ((kt - kt[0]) // cfg.keyframes.aiding_knot_s).astype(int)  # each keyframe's knot
+        self.knot_t = kt[np.searchsorted(self.knot, np.arange(self.knot[-1] + 1))]
         self.chains = [c for c, on in ((BARO_BIAS, self.aid.baro is not None), (MAG_BIAS, self.aid.mag is not None),
                                        (GROUND, self._ground_walk)) if on]
         self._starts = self._chain_starts()
@@ -349,17 +354,18 @@ class FlightGraphBuilder:
 
     def _chain(self, graph: Graph, char: str, start_value: np.ndarray, prior_sigma: float, walk: float, values,
                group: str) -> None:
-        """A random-walk state per keyframe: prior on the first, ``BetweenFactorVector`` with
-        sigma ``walk sqrt(dt)`` between consecutive keyframes."""
-        kt = self.start.keyframes
+        """A random-walk state per knot (``keyframes.aiding_knot_s`` apart; the keyframes between
+        two knots share the earlier one): prior on the first, ``BetweenFactorVector`` with sigma
+        ``walk sqrt(dt)`` between consecutive knots."""
+        knot_t = self.knot_t
         dim = len(start_value)
-        for k in range(len(kt)):
-            graph.insert(sym(char, k), _start(values, sym(char, k), start_value.copy()))
+        for j in range(len(knot_t)):
+            graph.insert(sym(char, j), _start(values, sym(char, j), start_value.copy()))
         graph.add("prior", gtsam.PriorFactorVector(sym(char, 0), start_value.copy(),
                                                    gtsam.noiseModel.Isotropic.Sigma(dim, prior_sigma)))
-        for k in range(len(kt) - 1):
-            sigma = walk * np.sqrt(max(kt[k + 1] - kt[k], 1e-4))
-            graph.add(group, gtsam.BetweenFactorVector(sym(char, k), sym(char, k + 1), np.zeros(dim),
+        for j in range(len(knot_t) - 1):
+            sigma = walk * np.sqrt(max(knot_t[j + 1] - knot_t[j], 1e-4))
+            graph.add(group, gtsam.BetweenFactorVector(sym(char, j), sym(char, j + 1), np.zeros(dim),
                                                        gtsam.noiseModel.Isotropic.Sigma(dim, sigma)))
 
     def _add_aiding(self, graph: Graph, free: Free, values) -> None:
@@ -378,7 +384,7 @@ class FlightGraphBuilder:
                 self.sample_t["baro"].append(b.t[rows])
                 noise = _robust(gtsam.noiseModel.Isotropic.Sigma(len(rows), b.sigma), cfg.baro.robust)
                 graph.add("baro", BarometerFactor(
-                    X(k), V(k), Slot.of(sym(BARO_BIAS, k), [0.0]), slots["baro.time_offset"][seg[k]],
+                    X(k), V(k), Slot.of(sym(BARO_BIAS, self.knot[k]), [0.0]), slots["baro.time_offset"][seg[k]],
                     b.t[rows] - kt[k], b.height[rows], self.w_k[k], self.f_k[k], g, noise).gtsam_factor())
         ground = None
         if aid.range is not None or aid.laser is not None:
@@ -386,7 +392,7 @@ class FlightGraphBuilder:
             if gcfg.model == "random_walk":
                 self._chain(graph, GROUND, self._starts["ground"], gcfg.prior_sigma_m, gcfg.random_walk, values,
                             "ground_walk")
-                ground = lambda k: Slot.of(sym(GROUND, k), [0.0])  # noqa: E731
+                ground = lambda k: Slot.of(sym(GROUND, self.knot[k]), [0.0])  # noqa: E731
             else:
                 ground = lambda k: slots["range.ground"][seg[k]]  # noqa: E731
         if aid.range is not None:
@@ -424,7 +430,7 @@ class FlightGraphBuilder:
                 noise = _robust(gtsam.noiseModel.Isotropic.Sigma(3 * len(rows), m.sigma), mcfg.robust)
                 motor = {} if m.current is None else {"motor": slots["mag.motor"][seg[k]], "current": m.current[rows]}
                 graph.add("mag", MagnetometerFlightFactor(
-                    X(k), slots["mag.field"][seg[k]], Slot.of(sym(MAG_BIAS, k), np.zeros(3)),
+                    X(k), slots["mag.field"][seg[k]], Slot.of(sym(MAG_BIAS, self.knot[k]), np.zeros(3)),
                     slots["mag.rotation"][seg[k]], slots["mag.time_offset"][seg[k]], m.t[rows] - kt[k], m.m[rows],
                     self.w_k[k], noise, **motor).gtsam_factor())
 
@@ -480,9 +486,10 @@ def _batches(t: np.ndarray, kt: np.ndarray):
 
 
 def chronological(graph: Graph, fix_keyframe: np.ndarray, segment: np.ndarray, chains: list[str] = (),
-                  constants: list[str] = ()) -> list[int]:
+                  constants: list[str] = (), knot: np.ndarray | None = None) -> list[int]:
     """An elimination order for the flight graph: keyframe by keyframe (pose, velocity, bias, the
-    aiding sensors' random-walk states ``chains``, then the receiver biases of its fixes), each
+    receiver biases of its fixes; after a knot's last keyframe, the aiding sensors' random-walk
+    states ``chains`` of that ``knot``), each
     segment's copies of the constants (the GPS's, then the aiding sensors' ``constants``
     characters) after its last keyframe, the odometer's rotation last. It fills in no more than
     COLAMD's and costs nothing to compute, where COLAMD's time grows faster than the flight."""
@@ -493,8 +500,9 @@ def chronological(graph: Graph, fix_keyframe: np.ndarray, segment: np.ndarray, c
             by_keyframe.setdefault(int(k), []).append(G(j))
     order: list[int] = []
     for k in range(len(segment)):
-        order += [X(k), V(k), B(k)] + [c for c in (sym(ch, k) for ch in chains) if present.exists(c)]
-        order += by_keyframe.get(k, [])
+        order += [X(k), V(k), B(k)] + by_keyframe.get(k, [])
+        if knot is not None and (k + 1 == len(segment) or knot[k + 1] != knot[k]):  # the knot's last keyframe
+            order += [c for c in (sym(ch, int(knot[k])) for ch in chains) if present.exists(c)]
         if k + 1 == len(segment) or segment[k + 1] != segment[k]:
             s = int(segment[k])
             order += [c for c in [L(s), D(s)] + [sym(ch, s) for ch in constants] if present.exists(c)]
@@ -582,7 +590,7 @@ def solve(data: FlightData, start: Start, cfg, aid: Aiding | None = None) -> Fli
     graph = builder.build(free)
     log.info("  graph: %d keyframes, %d factors (%s)", len(start.keyframes), graph.graph.size(),
              ", ".join(f"{g} {len(i)}" for g, i in graph.groups.items()))
-    order = chronological(graph, start.fix_keyframe, builder.segment, builder.chains, chars)
+    order = chronological(graph, start.fix_keyframe, builder.segment, builder.chains, chars, builder.knot)
 
     def run(values: gtsam.Values | None, label: str) -> SolveResult:
         return graph.solve(max_iterations=cfg.solver.max_iterations, relative_tolerance=cfg.solver.relative_tolerance,

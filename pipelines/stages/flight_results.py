@@ -264,15 +264,15 @@ def constant(sol: FlightSolution, name: str) -> tuple[np.ndarray, np.ndarray, np
 
 
 def chain(sol: FlightSolution, char: str, with_sigma: bool = True) -> tuple[np.ndarray, np.ndarray] | None:
-    """A per-keyframe random-walk state (barometer bias, magnetometer bias, ground height) and its
-    1-sigma at every keyframe, or None when the graph has none."""
+    """A random-walk state of the aiding sensors (barometer bias, magnetometer bias, ground height)
+    and its 1-sigma at every keyframe (each keyframe's knot), or None when the graph has none."""
     values = sol.result.values
     if not values.exists(sym(char, 0)):
         return None
-    n = len(sol.keyframes)
-    x = np.array([values.atVector(sym(char, k)) for k in range(n)])
-    s = np.array([sol.covariances.sigma(sym(char, k)) for k in range(n)]) if with_sigma else np.full_like(x, np.nan)
-    return x, s
+    knots = int(sol.builder.knot[-1]) + 1
+    x = np.array([values.atVector(sym(char, j)) for j in range(knots)])
+    s = np.array([sol.covariances.sigma(sym(char, j)) for j in range(knots)]) if with_sigma else np.full_like(x, np.nan)
+    return x[sol.builder.knot], s[sol.builder.knot]
 
 
 def batch_residuals(sol: FlightSolution, group: str, width: int = 1) -> dict:
@@ -466,9 +466,13 @@ def range_vs_baro(sol: FlightSolution, st) -> dict | None:
         # the samples the graph took as the ground (not a box under the vehicle, not an outlier)
         res = batch_residuals(sol, group)
         ratio = np.abs(res["raw"][:, 0] / res["sigma"][:, 0])
-        stamps, first = np.unique(res["t"], return_inverse=True)
-        typical = np.array([np.median(ratio[first == i]) for i in range(len(stamps))]) if group == "laser" else None
-        good = stamps[typical < 3.0] if typical is not None else res["t"][ratio < 3.0]
+        if group == "laser":  # a scan is on the ground when its typical beam is
+            stamps, which = np.unique(res["t"], return_inverse=True)
+            order = np.argsort(which, kind="stable")
+            groups = np.split(ratio[order], np.flatnonzero(np.diff(which[order])) + 1)
+            good = stamps[np.array([np.median(g) for g in groups]) < 3.0]
+        else:
+            good = res["t"][ratio < 3.0]
         ground = np.isin(t + constant(sol, f"{group}.time_offset")[0][0], good)
         inside = (t >= tb[0]) & (t <= tb[-1]) & ground
         if inside.sum() < 10:
