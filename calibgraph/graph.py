@@ -145,27 +145,29 @@ class Covariances:
                                      "motion or absolute measurements for some state") from None
         self._marginal: dict[int, np.ndarray] = {}
         n = net.size()
-        conditionals = [net.at(i) for i in range(n)]
-        keys = [list(c.keys()) for c in conditionals]
+        keys = [list(net.at(i).keys()) for i in range(n)]
         position = {k[0]: i for i, k in enumerate(keys)}
         dims = np.array([size[k[0]] for k in keys], dtype=np.int64)
         parents = np.array([position[p] for k in keys for p in k[1:]], dtype=np.int64)
         parent_offsets = np.r_[0, np.cumsum([len(k) - 1 for k in keys])].astype(np.int64)
-        Rs, Ss = [], []
-        for cond, k in zip(conditionals, keys):
+        # R and S of every conditional, whitened, into two flat arrays (filled in place: a long
+        # flight's Bayes net is hundreds of MB, and each copy of it counts)
+        R_offsets = np.r_[0, np.cumsum(dims * dims)].astype(np.int64)
+        S_offsets = np.r_[0, np.cumsum([d * sum(size[p] for p in k[1:]) for d, k in zip(dims, keys)])].astype(np.int64)
+        R_flat, S_flat = np.empty(R_offsets[-1]), np.empty(S_offsets[-1])
+        for i, k in enumerate(keys):
+            cond = net.at(i)
             R = np.asarray(cond.R())
             S = np.asarray(cond.S()) if len(k) > 1 else np.zeros((len(R), 0))
             model = cond.get_model()
             if model is not None and not model.isUnit():  # whiten: the recovery wants unit noise
                 w = 1.0 / np.asarray(model.sigmas())
                 R, S = w[:, None] * R, w[:, None] * S
-            Rs.append(R.ravel())
-            Ss.append(S.ravel())
-        R_offsets = np.r_[0, np.cumsum([len(r) for r in Rs])].astype(np.int64)
-        S_offsets = np.r_[0, np.cumsum([len(x) for x in Ss])].astype(np.int64)
+            R_flat[R_offsets[i]:R_offsets[i + 1]] = R.ravel()
+            S_flat[S_offsets[i]:S_offsets[i + 1]] = S.ravel()
+        del net, cond
         try:
-            flat = _core.recover_covariances(dims, parents, parent_offsets, np.concatenate(Rs), R_offsets,
-                                             np.concatenate(Ss), S_offsets)
+            flat = _core.recover_covariances(dims, parents, parent_offsets, R_flat, R_offsets, S_flat, S_offsets)
         except ValueError as exc:
             raise ObservabilityError(f"the graph is not determined by the data ({exc})") from None
         for i, k in enumerate(keys):
