@@ -134,3 +134,26 @@ def test_laser_beams_off_the_ground_plane_and_without_return_dropped():
     assert aid.dropped["laser_off_plane"] == 5 * len(t)
     assert aid.laser.mean == pytest.approx(np.full(len(t), h))
     assert all(len(a) == 61 - 5 for a in aid.laser.angles)
+
+
+def test_magnetometer_bench_calibration_from_the_magnetometer_pipeline(tmp_path):
+    """--prior mag= takes what `calibgraph run magnetometer` writes: readings distorted by that
+    calibration's inverse come back as they were, in its units (the normalised field), and the
+    World Magnetic Model's field is normalised to match."""
+    from calibgraph.runner import InputSpec, run
+    from calibgraph.simulate_mag import simulate_from_config
+
+    sim = tmp_path / "sim"
+    simulate_from_config("simulate_mag", sim)
+    run("magnetometer", [InputSpec.parse(f"mag={sim / 'mag.txt'}")], tmp_path / "cal", ["report.plots=false"])
+    cal = flight_sensors.MagCalibration.load(tmp_path / "cal" / "calibration.yaml")
+    rng = np.random.default_rng(2)
+    t = np.arange(0.0, 60.0, 0.02)
+    true = rng.normal(size=(len(t), 3))
+    true /= np.linalg.norm(true, axis=1, keepdims=True)
+    raw = cal.b + true @ np.linalg.inv(cal.TK).T
+    aid = flight_sensors.Aiding()
+    flight_sensors.prepare_mag(_ds(Stream("mag", 0, t, raw, "gauss", "mag", PATH)), _data(), _cfg().mag,
+                               tmp_path / "cal" / "calibration.yaml", aid)
+    np.testing.assert_allclose(aid.mag.m, true, atol=1e-9)
+    assert aid.mag.units.startswith("1") and np.linalg.norm(aid.mag.field_prior) == pytest.approx(1.0)
