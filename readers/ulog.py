@@ -204,28 +204,35 @@ _ORIENTATIONS = {0: "FORWARD", 2: "RIGHT", 4: "BACKWARD", 6: "LEFT", 24: "UPWARD
 
 def _range(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:
     """current_distance (m); where the topic gives max_distance (> 0), readings outside [min_distance,
-    max_distance] (out of range) are dropped with a count; the orientation is named in the conversion."""
+    max_distance] (out of range) are dropped with a count, and so are readings whose signal_quality
+    is 0 (the driver's invalid; -1 is unknown); the orientation is named in the conversion."""
     if "current_distance" not in data:
         return
     field, t, note = _sample_time(data)
     values = _columns(data, ["current_distance"])
-    parts = []
+    parts, notes = [], [note]
+    keep = np.ones(len(t), dtype=bool)
     if "min_distance" in data and "max_distance" in data:
         lo, hi = (np.asarray(data[k], dtype=np.float64) for k in ("min_distance", "max_distance"))
         with np.errstate(invalid="ignore"):
             outside = (hi > 0) & ((values[:, 0] < lo) | (values[:, 0] > hi))
         if outside.any():
-            note = "; ".join(filter(None, [note, f"dropped {int(outside.sum())} of {len(t)} readings outside "
-                                           "[min_distance, max_distance] (out of range)"]))
-            t, values = t[~outside], values[~outside]
-            lo, hi = lo[~outside], hi[~outside]
-        if len(hi) and (hi > 0).any():
-            parts.append(f"min_distance {float(np.min(lo)):g} m, max_distance {float(np.max(hi)):g} m (readings "
-                         "outside dropped)")
+            notes.append(f"dropped {int(outside.sum())} of {len(t)} readings outside [min_distance, max_distance] "
+                         "(out of range)")
+        keep &= ~outside
+        if (hi > 0).any():
+            parts.append(f"min_distance {float(np.min(lo[hi > 0])):g} m, max_distance {float(np.max(hi)):g} m "
+                         "(readings outside dropped)")
+    if "signal_quality" in data:
+        invalid = np.asarray(data["signal_quality"]).astype(np.int64) == 0
+        if (invalid & keep).any():
+            notes.append(f"dropped {int((invalid & keep).sum())} of {len(t)} readings with signal_quality 0 (invalid)")
+        keep &= ~invalid
     if "orientation" in data and len(data["orientation"]):
         seen = np.unique(np.asarray(data["orientation"]).astype(np.int64))
         parts.append("orientation " + ", ".join(f"{int(v)} ({_ORIENTATIONS.get(int(v), 'ROTATION')})" for v in seen))
-    yield RawStream("range", instance, t, values, "m", f"{name}@{field}", "; ".join(parts) or "none", note=note)
+    yield RawStream("range", instance, t[keep], values[keep], "m", f"{name}@{field}", "; ".join(parts) or "none",
+                    note="; ".join(filter(None, notes)))
 
 
 def _gps(name: str, instance: int, data: dict[str, np.ndarray]) -> Iterator[RawStream]:

@@ -263,6 +263,18 @@ def test_distance_sensor_out_of_range_dropped_and_orientation_named() -> None:
     assert "orientation 25 (DOWNWARD)" in raw.conversion and "max_distance 25 m" in raw.conversion
 
 
+def test_distance_sensor_invalid_signal_dropped() -> None:
+    """signal_quality 0 is the driver's "invalid" (-1 unknown, 100 best): dropped and counted, as the
+    out-of-range readings are, each reading counted once."""
+    data = _topic(timestamp=np.arange(1, 6, dtype=np.uint64) * 50_000,
+                  current_distance=np.array([2.0, 2.1, 30.0, 2.2, 2.3], np.float32),
+                  min_distance=np.full(5, 0.05, np.float32), max_distance=np.full(5, 25.0, np.float32),
+                  signal_quality=np.array([100, 0, 0, -1, 90], np.int8))
+    (raw,) = _candidates("distance_sensor", 0, data)
+    np.testing.assert_allclose(raw.values[:, 0], np.float32([2.0, 2.2, 2.3]))
+    assert "dropped 1 of 5 readings outside" in raw.note and "dropped 1 of 5 readings with signal_quality 0" in raw.note
+
+
 def test_battery_current_unknown_dropped() -> None:
     """current_a -1: the battery monitor has no current sensor; such samples are dropped, counted;
     a topic that never knows its current gives no stream."""
