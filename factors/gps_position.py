@@ -49,11 +49,10 @@ def config_parts(bindings: Mapping[str, Binding], params: Mapping[str, Any]):
     return slot, data, noise
 
 
-def _custom(noise, pose: int, velocity: int, optional: list[tuple[Slot, slice]], evaluate):
-    """A CustomFactor on the pose (columns 1-6 of the C++ output), the velocity (7-9) and each
-    optional slot that is a variable, with its columns."""
-    keys_cols = [(pose, slice(1, 7)), (velocity, slice(7, 10))]
-    keys_cols += [(slot.key, cols) for slot, cols in optional if slot.key is not None]
+def slot_factor(noise, fixed: list[tuple[int, slice]], optional: list[tuple["Slot", slice]], evaluate):
+    """A CustomFactor on the ``fixed`` keys and each ``optional`` slot that is a variable, each with
+    its columns of ``evaluate(values)``'s output (column 0: the error)."""
+    keys_cols = list(fixed) + [(slot.key, cols) for slot, cols in optional if slot.key is not None]
     keys = [k for k, _ in keys_cols]
     cols = [c for _, c in keys_cols]
 
@@ -65,6 +64,12 @@ def _custom(noise, pose: int, velocity: int, optional: list[tuple[Slot, slice]],
         return out[:, 0].copy()
 
     return gtsam.CustomFactor(noise, keys, error)
+
+
+def _custom(noise, pose: int, velocity: int, optional: list[tuple[Slot, slice]], evaluate):
+    """A CustomFactor on the pose (columns 1-6 of the C++ output), the velocity (7-9) and each
+    optional slot that is a variable, with its columns."""
+    return slot_factor(noise, [(pose, slice(1, 7)), (velocity, slice(7, 10))], optional, evaluate)
 
 
 class GpsPositionFactor(Factor):

@@ -11,7 +11,7 @@ import numpy as np
 
 from calibgraph import _core
 from calibgraph.factors.barometer import config_slot, rows
-from calibgraph.factors.gps_position import Slot
+from calibgraph.factors.gps_position import Slot, slot_factor
 from calibgraph.factors.registry import Binding, Factor, Variable
 
 
@@ -30,23 +30,6 @@ class RotSlot:
 
     def read(self, values: gtsam.Values) -> np.ndarray:
         return self.value if self.key is None else np.ascontiguousarray(values.atRot3(self.key).matrix(), dtype=float)
-
-
-def _custom(noise, pose: int, optional: list[tuple[Slot | RotSlot, slice]], evaluate):
-    """A CustomFactor on the pose (columns 1-6 of the C++ output) and each optional slot that is
-    a variable, with its columns."""
-    keys_cols = [(pose, slice(1, 7))] + [(slot.key, cols) for slot, cols in optional if slot.key is not None]
-    keys = [k for k, _ in keys_cols]
-    cols = [c for _, c in keys_cols]
-
-    def error(this, values, jacobians):
-        out = evaluate(values)
-        if jacobians is not None:
-            for i, c in enumerate(cols):
-                jacobians[i] = out[:, c]
-        return out[:, 0].copy()
-
-    return gtsam.CustomFactor(noise, keys, error)
 
 
 class MagnetometerFlightFactor(Factor):
@@ -125,7 +108,7 @@ class MagnetometerFlightFactor(Factor):
                     (self.time_offset, slice(16, 17))]
         if self.motor is not None:
             optional.append((self.motor, slice(17, 20)))
-        return _custom(self.noise, self.pose, optional, self.evaluate)
+        return slot_factor(self.noise, [(self.pose, slice(1, 7))], optional, self.evaluate)
 
     @classmethod
     def from_config(cls, bindings: Mapping[str, Binding], params: Mapping[str, Any]) -> "MagnetometerFlightFactor":

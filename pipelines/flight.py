@@ -132,18 +132,13 @@ class OdometryConfig(Strict):
         return value
 
 
-class SensorOffsetConfig(Strict):
-    estimate: Auto = "auto"  # auto: held at the prior when its sigma exceeds max_sigma_s
-    prior_s: float = 0.0
-    prior_sigma_s: float = Field(0.1, gt=0)
-    max_sigma_s: float = Field(0.02, gt=0)
+def _offset(**defaults):
+    """An aiding sensor's time offset: the GPS's keys, a tighter prior (and the defaults given)."""
+    return Field(default_factory=lambda: TimeOffsetConfig(**{"prior_sigma_s": 0.1, **defaults}))
 
 
-class SensorLeverConfig(Strict):
-    estimate: Auto = "auto"
-    prior: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
-    prior_sigma_m: float = Field(0.2, gt=0)
-    max_sigma_m: float = Field(0.05, gt=0)
+def _lever():
+    return Field(default_factory=lambda: LeverArmConfig(prior_sigma_m=0.2))
 
 
 class BaroBiasConfig(Strict):
@@ -158,7 +153,7 @@ class BaroConfig(Strict):
     temperature: Literal["isa", "logged"] = "isa"
     spike_m: float = Field(3.0, gt=0)
     bias: BaroBiasConfig = Field(default_factory=BaroBiasConfig)
-    time_offset: SensorOffsetConfig = Field(default_factory=lambda: SensorOffsetConfig(max_sigma_s=0.05))
+    time_offset: TimeOffsetConfig = _offset(max_sigma_s=0.05)
     robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="huber", k=2.0))
 
     _s = field_validator("sigma_m")(classmethod(lambda cls, v: auto_or_positive(
@@ -179,8 +174,8 @@ class RangeConfig(Strict):
     min_m: float = Field(0.1, ge=0)
     max_m: Union[Literal["auto"], float] = "auto"
     sigma_m: float = Field(0.05, gt=0)
-    lever_arm: SensorLeverConfig = Field(default_factory=SensorLeverConfig)
-    time_offset: SensorOffsetConfig = Field(default_factory=SensorOffsetConfig)
+    lever_arm: LeverArmConfig = _lever()
+    time_offset: TimeOffsetConfig = _offset()
     ground: GroundConfig = Field(default_factory=GroundConfig)
     robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="cauchy", k=2.0))
 
@@ -196,8 +191,8 @@ class LaserConfig(Strict):
     max_beams: int = Field(31, ge=1)
     sigma_m: float = Field(0.03, gt=0)
     off_plane_m: float = Field(0.3, gt=0)
-    lever_arm: SensorLeverConfig = Field(default_factory=SensorLeverConfig)
-    time_offset: SensorOffsetConfig = Field(default_factory=SensorOffsetConfig)
+    lever_arm: LeverArmConfig = _lever()
+    time_offset: TimeOffsetConfig = _offset()
     robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="cauchy", k=2.0))
 
 
@@ -231,7 +226,7 @@ class MagConfig(Strict):
     rotation: MagRotationConfig = Field(default_factory=MagRotationConfig)
     bias: MagBiasConfig = Field(default_factory=MagBiasConfig)
     motor: MagMotorConfig = Field(default_factory=MagMotorConfig)
-    time_offset: SensorOffsetConfig = Field(default_factory=lambda: SensorOffsetConfig(estimate=False))
+    time_offset: TimeOffsetConfig = _offset(estimate=False)
     robust: RobustConfig = Field(default_factory=lambda: RobustConfig(kernel="huber", k=2.0))
 
     _s = field_validator("sigma")(classmethod(lambda cls, v: auto_or_positive(
