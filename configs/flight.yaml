@@ -175,10 +175,11 @@ mag:                            # m = R_bm^T R^T m_e + b_m + n, db_m/dt = n_b, a
   use: auto
   sigma: auto                   # 1-sigma per axis in the calibrated units: auto = from the readings' scatter
   field:                        # the Earth field m_e, NED
-    source: wmm                 # wmm: the World Magnetic Model 2025 (pygeomag) at the origin, as a prior;
+    source: wmm                 # wmm: the World Magnetic Model (pygeomag) at the origin, as a prior;
                                 # estimate: from the flight alone
     year: auto                  # decimal year for the model: auto = the log's GPS date, else today
-    prior_sigma: 0.03           # gauss per axis about the model (local anomalies, the calibration's scale)
+    prior_sigma: 0.01           # gauss per axis about the model (local anomalies, the calibration's scale;
+                                # 0.01 of a 0.2 gauss horizontal field is 3 deg of declination)
   rotation:                     # R_bm, the magnetometer's frame into the body: prior the bench alignment
                                 # (R_body_mag of --prior mag) or identity
     estimate: auto              # auto: held at the prior when its sigma exceeds max_sigma_deg

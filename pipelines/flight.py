@@ -40,7 +40,7 @@ MODEL_TEXT = (
     "pressure, b_baro a random walk); downward range finder and 2D laser beams d = (z_g - (p + R r)_z) / (R u)_z, a ray "
     "from the sensor (lever arm r, direction u in the body) to the ground plane at NED z_g (a random walk), the "
     "lecture's d = -p_z / (cos theta cos phi) for r = 0, u = e_z, z_g = 0; magnetometer m = R_bm^T R^T m_e + b_m + n "
-    "after the bench calibration T K (raw - b), the field m_e (NED, prior from WMM2025), R_bm the magnetometer's frame "
+    "after the bench calibration T K (raw - b), the field m_e (NED, prior from the World Magnetic Model), R_bm the magnetometer's frame "
     "into the body, b_m the in-flight hard iron (a random walk). sigma: 1-sigma from the marginal covariance."
 )
 FRAMES = ("world NED (north, east, down, metres) from the origin, a geodetic point on WGS84 (the first GPS fix); "
@@ -199,7 +199,7 @@ class LaserConfig(Strict):
 class MagFieldConfig(Strict):
     source: Literal["wmm", "estimate"] = "wmm"
     year: Union[Literal["auto"], float] = "auto"
-    prior_sigma: float = Field(0.03, gt=0)
+    prior_sigma: float = Field(0.01, gt=0)
 
 
 class MagRotationConfig(Strict):

@@ -115,8 +115,12 @@ def test_magnetometer_in_counts_needs_its_calibration():
 
 def test_wmm_field_at_a_known_place():
     """NOAA's WMM2025 test values: 2025.0, 80 N 0 E, 0 km: X 6517.7, Y -152.8 (approx), Z 54791.5 nT."""
-    f = flight_sensors.wmm_field(80.0, 0.0, 0.0, 2025.0) * 1e5
-    assert f[0] == pytest.approx(6517.7, abs=30) and f[2] == pytest.approx(54791.5, abs=50)
+    f, model = flight_sensors.wmm_field(80.0, 0.0, 0.0, 2025.0)
+    assert model == "WMM2025"
+    assert f[0] * 1e5 == pytest.approx(6517.7, abs=30) and f[2] * 1e5 == pytest.approx(54791.5, abs=50)
+    # the model of the log's date: a 2019 flight gets WMM2015's field, a 2040 one an extrapolation it names
+    assert flight_sensors.wmm_field(47.4, 8.5, 500.0, 2019.4)[1] == "WMM2015"
+    assert "extrapolated" in flight_sensors.wmm_field(47.4, 8.5, 500.0, 2040.0)[1]
 
 
 def test_laser_beams_off_the_ground_plane_and_without_return_dropped():

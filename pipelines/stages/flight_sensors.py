@@ -16,7 +16,8 @@ distances, 2D laser scans and magnetometer readings, cleaned, with what was drop
   ``laser.off_plane_m`` from the scan's median height (an obstacle, not the ground) dropped.
 - Magnetometer: the bench calibration ``T K (raw - b)`` (``--prior mag=DIR/calibration.yaml``)
   applied; NaN samples (drivers that publish NaN between updates) dropped with a count. The
-  Earth field from the World Magnetic Model (pygeomag's WMM) at the origin and the log's date.
+  Earth field from the World Magnetic Model (pygeomag's WMM2010 to WMM2025, the one for the
+  log's date) at the origin.
 
 Each sensor's samples are grouped by their nearest keyframe: one batched factor per keyframe.
 """
@@ -321,13 +322,22 @@ def _year(dataset: Dataset, setting) -> tuple[float, str]:
     return today.year + (today.timetuple().tm_yday - 1) / 365.25, "today's date (the log gives none: mag.field.year)"
 
 
-def wmm_field(lat: float, lon: float, h_m: float, year: float) -> np.ndarray:
-    """The World Magnetic Model's field at a place and time, NED gauss (pygeomag)."""
+# pygeomag's World Magnetic Model coefficient files and the years each one covers
+WMM_EPOCHS = ((2025.0, None), (2020.0, "wmm/WMM_2020.COF"), (2015.0, "wmm/WMM_2015v2.COF"),
+              (2010.0, "wmm/WMM_2010.COF"))
+
+
+def wmm_field(lat: float, lon: float, h_m: float, year: float) -> tuple[np.ndarray, str]:
+    """The World Magnetic Model's field at a place and time, NED gauss (pygeomag), and which
+    model: the one whose five years hold ``year`` (before 2010 WMM2010, after 2030 WMM2025, each
+    extrapolated and said so)."""
     from pygeomag import GeoMag
 
-    year = min(max(year, 2025.0), 2029.99)  # pygeomag's WMM2025 span; outside it the nearest end
-    r = GeoMag().calculate(glat=lat, glon=lon, alt=h_m / 1000.0, time=year)
-    return np.array([r.x, r.y, r.z]) * 1e-5  # nT -> gauss
+    base, path = next(((b, f) for b, f in WMM_EPOCHS if year >= b), WMM_EPOCHS[-1])
+    name = f"WMM{int(base)}" + ("" if base <= year < base + 5 else f" (extrapolated to {year:.1f})")
+    model = GeoMag(coefficients_file=path) if path else GeoMag()
+    r = model.calculate(glat=lat, glon=lon, alt=h_m / 1000.0, time=year, allow_date_outside_lifespan=True)
+    return np.array([r.x, r.y, r.z]) * 1e-5, name  # nT -> gauss
 
 
 def prepare_mag(dataset: Dataset, data: FlightData, cfg, prior: Path | None, aid: Aiding) -> None:
@@ -362,16 +372,16 @@ def prepare_mag(dataset: Dataset, data: FlightData, cfg, prior: Path | None, aid
     o = data.origin
     if cfg.field.source == "wmm":
         year, where = _year(dataset, cfg.field.year)
-        f = wmm_field(o.lat_deg, o.lon_deg, o.h_m, year)
+        f, model = wmm_field(o.lat_deg, o.lon_deg, o.h_m, year)
         if units.strip().startswith("1"):
             f = f / np.linalg.norm(f)
-        aid.notes.append(f"magnetometer: Earth field from WMM2025 at the origin, {year:.2f} ({where}): "
+        aid.notes.append(f"magnetometer: Earth field from {model} at the origin, {year:.2f} ({where}): "
                          f"{np.array2string(f, precision=4)} NED {units}")
         if not 0.5 < norm / np.linalg.norm(f) < 2.0:
             aid.notes.append(f"magnetometer: its median norm {norm:.3g} {units} is far from the WMM's "
                              f"{np.linalg.norm(f):.3g}: the field is estimated with a loose prior")
             f, where = f * norm / np.linalg.norm(f), "WMM direction, the readings' norm"
-        field_source = f"WMM2025 {year:.2f} ({where})"
+        field_source = f"{model} {year:.2f} ({where})"
     else:
         f, field_source = np.array([norm, 0.0, 0.0]), "estimated (no model)"
     aid.mag = MagData(t, m, sigma, units, f, field_source, R_bm, source, _label(s))
