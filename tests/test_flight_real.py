@@ -54,6 +54,10 @@ def test_px4_lidar_and_barometer_agree_after_calibration(px4):
     f = px4.results["flight"]
     rng, baro, mag = f["range"], f["baro"], f["mag"]
     assert rng["valid"] > 300 and rng["residual_rms_m"] < 0.1  # lidar-lite class: a few cm
+    # 44 s of gentle flight leave the lidar's horizontal lever arm undetermined (held, with the
+    # reason) and its vertical one is the ground's height (held by design): all at the prior
+    assert rng["lever_arm_estimated"] == [False, False, False] and rng["lever_arm_sigma"] == [0.2, 0.2, 0.2]
+    assert "x, y not observable" in rng["lever_arm_note"] and "one unknown" in rng["lever_arm_note"]
     assert rng["offset_sigma_m"] < 0.5 and rng["offset_m"] > 0  # the ground below the take-off point
     rel = f["height_agreement"]["range_vs_baro"]
     assert abs(rel["slope"] - 1.0) < 0.05, rel

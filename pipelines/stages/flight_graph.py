@@ -615,9 +615,8 @@ def solve(data: FlightData, start: Start, cfg, aid: Aiding | None = None) -> Fli
     values = gtsam.Values(result.values)
     for name, copies, prior, prior_sigma, max_sigma, per_axis, rotation in checks:
         s = sigmas[copies[last]]
-        weak = s > max_sigma if per_axis else np.full(len(s), s.max() > max_sigma)
-        if name in free.sensors:
-            weak &= np.asarray(free.sensors[name], bool)  # an axis held by design is not weak, it is held
+        estimated = np.asarray(free.sensors.get(name, (True,) * len(s)), bool)  # not the axes held by design
+        weak = (s > max_sigma if per_axis else np.full(len(s), s[estimated].max() > max_sigma)) & estimated
         if not weak.any():
             continue
         unit, scale = ("deg", np.degrees(1.0)) if rotation else (("s", 1.0) if name.endswith("time_offset") else
@@ -625,16 +624,17 @@ def solve(data: FlightData, start: Start, cfg, aid: Aiding | None = None) -> Fli
         what = (", ".join("xyz"[i] for i in np.flatnonzero(weak)) + " not observable" if per_axis and not weak.all()
                 else "not observable")
         why = {"lever_arm": ": too few turns and tilts", "time_offset": ": too little speed and acceleration"}.get(name, "")
-        held[name] = (f"{what} in this flight (sigma {np.array2string(s * scale, precision=3)} {unit}, above "
+        shown = s[weak] if per_axis else s[estimated]
+        held[name] = (f"{what} in this flight (sigma {', '.join(f'{x * scale:.3g}' for x in shown)} {unit}, above "
                       f"{max_sigma * scale:g} {unit}{why}); held at the prior")
         hold(graph, values, copies, prior, weak, prior_sigma)
         if name == "lever_arm":
-            free.lever_axes = tuple(bool(x) for x in ~weak)
+            free.lever_axes = tuple(bool(x) for x in estimated & ~weak)
             free.lever_arm = any(free.lever_axes)
         elif name == "time_offset":
             free.time_offset = False
         else:
-            free.sensors[name] = tuple(bool(x) for x in ~weak)
+            free.sensors[name] = tuple(bool(x) for x in estimated & ~weak)
     if held:
         for name, why in held.items():
             log.warning("calibgraph: warning: %s %s", name if "." in name else f"gps.{name}", why)
