@@ -41,7 +41,8 @@ def load_config(spec: str | Path, overrides: Sequence[str] = ()):
     return pipeline, validate(pipeline.config_model, raw, str(path), overrides), path
 
 
-def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str]) -> Dataset:
+def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str], table_sensor: str | None = None
+                ) -> Dataset:
     if not inputs:
         raise CalibgraphError("no input: pass the recording with --input PATH or --input SENSOR=PATH")
     dataset = Dataset()
@@ -55,6 +56,8 @@ def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str]) -> 
             time_scale=getattr(input_cfg, "time_scale", 1.0),
             rate_hz=getattr(input_cfg, "rate_hz", None),
             topics=tuple(getattr(input_cfg, "topics", None) or ()) or None,
+            table_sensor=table_sensor,
+            sensors=tuple(sensors),
         )
         part = read_input(spec.path, options)
         for stream in part.streams:
@@ -116,7 +119,7 @@ def run(
     pipeline, cfg, source = load_config(config, overrides)
     ref = load_reference(reference)
     prior_paths = parse_priors(priors, pipeline)
-    dataset = read_inputs(inputs, cfg, pipeline.sensors)
+    dataset = read_inputs(inputs, cfg, pipeline.sensors, pipeline.table_sensor)
     out = Path(out)
     for f in dataset.inputs:
         if out.absolute() == f.path.absolute() or out.absolute() in f.path.absolute().parents:

@@ -50,6 +50,7 @@ class Pipeline:
     stages: tuple[Stage, ...]
     sensors: tuple[str, ...]  # what --input names SENSOR=PATH can give
     summary: Callable[[Context], str]  # the text `calibgraph run` prints when done: tables of results
+    table_sensor: str | None = None  # a one-sensor table given without SENSOR= is this sensor's
 
     def run(self, ctx: Context) -> None:
         for i, stage in enumerate(self.stages, start=1):

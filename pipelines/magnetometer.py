@@ -359,6 +359,7 @@ PIPELINE = Pipeline(
     config_model=MagnetometerPipelineConfig,
     stages=(MagCalibrationStage(), AlignmentStage(), ExportsStage(), CalibrationFileStage(), ReportStage()),
     sensors=("mag", "accel"),
+    table_sensor="mag",
     summary=summary,
 )
 

@@ -40,7 +40,11 @@ def read_input(path: str | Path, options: TableOptions = TableOptions()) -> Data
     if not path.exists():
         raise InputError(path, "no such file", hint="check the path given to --input")
     if path.is_dir() and not any(importlib.import_module(n).sniff(path) for n in READERS):
-        raise InputError(path, "is a folder, not a file", hint="name the log or table file itself")
+        found = sorted(p.name + ("/" if p.is_dir() else "") for p in path.iterdir())
+        listing = ", ".join(found[:6]) + (f" and {len(found) - 6} more" if len(found) > 6 else "") if found else "nothing"
+        raise InputError(path, "is a folder no reader recognises: a ROS 2 bag folder needs its metadata.yaml (beside "
+                         "the .db3 or .mcap files), a EuRoC dataset its mav0/ (or imu0/data.csv); it holds "
+                         f"{listing}", hint="pass the folder that has them, or the log or table file itself")
     if path.is_file() and path.stat().st_size == 0:
         raise InputError(path, "file is empty", hint="record again or pass the complete file")
     reader = _reader_for(path)

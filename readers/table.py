@@ -36,6 +36,8 @@ class TableOptions:
     time_scale: float = 1.0  # multiply the time column by this to get seconds
     rate_hz: float | None = None  # for tables without a time column
     topics: tuple[str, ...] | None = None  # ROS bags: read these topics (None: every supported one)
+    table_sensor: str | None = None  # a one-sensor table without a named sensor is this one's (the pipeline's)
+    sensors: tuple[str, ...] = ("accel", "gyro", "mag")  # what the pipeline takes, for the hint
 
 
 def _open_text(path: Path):
@@ -210,10 +212,12 @@ def _to_dataset(path: Path, options: TableOptions, header: list[str] | None, dat
         streams.append(Stream("accel", 0, t, np.ascontiguousarray(values[:, :3]), "as recorded", source, path))
         streams.append(Stream("gyro", 0, t, np.ascontiguousarray(values[:, 3:]), "as recorded", source, path))
     else:
-        if options.sensor is None:
+        sensor = options.sensor or options.table_sensor
+        if sensor is None:
+            takes = [x for x in options.sensors if x in ("accel", "gyro", "mag")] or list(options.sensors)
             raise InputError(
                 path, f"has one sensor's columns ({' '.join(names)}) but no sensor was named",
-                hint=f"name the sensor before the path: accel={path} (as in --input accel={path})",
+                hint=f"name the sensor before the path, one of {', '.join(takes)}: --input {takes[0]}={path}",
             )
-        streams.append(Stream(options.sensor, 0, t, np.ascontiguousarray(values), "as recorded", source, path))
+        streams.append(Stream(sensor, 0, t, np.ascontiguousarray(values), "as recorded", source, path))
     return Dataset(streams=streams, inputs=[InputFile.of(path, "table")])

@@ -269,3 +269,35 @@ def test_valid_session_writes_results(tmp_path: Path, short_session: Path, run_c
     np.testing.assert_allclose(result["accelerometer"]["b"], truth["accelerometer"]["b"], atol=2e-2)
     assert result["inputs"][0]["sha256"] == before == sha256(table)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(f".{OUT}.")]
+
+
+def test_a_one_sensor_table_is_the_one_sensor_pipelines_sensor(tmp_path):
+    """`calibgraph run magnetometer --input mag.txt` on what `calibgraph simulate simulate_mag` writes
+    (a t x y z table) reads it as the magnetometer; a two-sensor pipeline asks which, naming its own."""
+    from calibgraph.errors import InputError
+    from calibgraph.runner import InputSpec, run
+    from calibgraph.simulate_mag import simulate_from_config
+
+    simulate_from_config("simulate_mag", tmp_path / "sim")
+    ctx = run("magnetometer", [InputSpec.parse(str(tmp_path / "sim" / "mag.txt"))], tmp_path / "out",
+              ["report.plots=false"])
+    assert [s.sensor for s in ctx.dataset.streams] == ["mag"]
+    with pytest.raises(InputError) as err:
+        run("imu_intrinsics", [InputSpec.parse(str(tmp_path / "sim" / "mag.txt"))], tmp_path / "out2", [])
+    text = str(err.value)
+    assert "one of accel, gyro:" in text and "--input accel=" in text
+
+
+def test_a_folder_without_what_a_reader_needs_says_what_is_missing(tmp_path):
+    """A ROS 2 bag folder whose metadata.yaml is missing: not "is a folder, not a file" (folders are
+    valid inputs) but what a folder needs, and what this one holds."""
+    from calibgraph.errors import InputError
+    from calibgraph.readers import read_input
+
+    bag = tmp_path / "rosbag2_2024"
+    bag.mkdir()
+    (bag / "rosbag2_2024_0.db3").write_bytes(b"SQLite format 3\0")
+    with pytest.raises(InputError) as err:
+        read_input(bag)
+    text = str(err.value)
+    assert "metadata.yaml" in text and "rosbag2_2024_0.db3" in text and "not a file" not in text
