@@ -7,6 +7,8 @@ key of a config file says which one it is.
 
 from __future__ import annotations
 
+import re
+import sys
 from pathlib import Path
 from typing import Any, Literal, Sequence
 
@@ -125,21 +127,33 @@ def resolve_config_path(spec: str | Path) -> Path:
     raise ConfigError(f"{spec}: no such config file; packaged configs: {', '.join(names) or 'none'}")
 
 
+def config_label(path: str | Path) -> str:
+    """How messages name a config: a packaged one by its name (``packaged config 'flight'``), not by
+    where the virtual environment installed it; a user's file by its path."""
+    path = Path(path)
+    try:
+        packaged = path.resolve().parent == PACKAGED_CONFIGS
+    except OSError:
+        packaged = False
+    return f"packaged config '{path.stem}'" if packaged else str(path)
+
+
 def load_raw(spec: str | Path, overrides: list[str] = ()) -> tuple[dict, Path]:
     path = resolve_config_path(spec)
+    label = config_label(path)
     try:
         raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+        raise ConfigError(f"{label}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
+        raise ConfigError(f"{label}: cannot be read ({exc.strerror})") from None
     if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: the top level must be a mapping of keys, not {type(raw).__name__}")
+        raise ConfigError(f"{label}: the top level must be a mapping of keys, not {type(raw).__name__}")
     for text in overrides:
         key, value = parse_override(text)
-        _set_dotted(raw, key, value, str(path))
+        _set_dotted(raw, key, value, label)
     return raw, path
 
 
@@ -167,11 +181,39 @@ def _dotted(loc: tuple) -> str:
     return out or "(top level)"
 
 
+# pydantic names the member of a union it tried in the error's location ('float', "literal['auto']",
+# a model's class name): such a part is not a config key
+_UNION_TAG = re.compile(r"^(float|int|str|bool|none|list\[.*\]|dict\[.*\]|literal\[.*\]|[A-Z]\w*)$")
+
+
+def _accepts(error: dict, model: type[BaseModel], loc: tuple) -> str:
+    """What one failed alternative of a key accepts, in words."""
+    kind, msg = error["type"], error["msg"]
+    if kind in ("float_parsing", "float_type", "int_parsing", "int_type"):
+        return "a number"
+    if kind in ("bool_parsing", "bool_type"):
+        return "true or false"
+    if kind in ("list_type",):
+        return "a list"
+    if kind == "literal_error":
+        return msg.removeprefix("Input should be ").replace("'", "")
+    if kind in ("model_type", "model_attributes_type", "dict_type"):
+        tag = next((p for p in error["loc"] if isinstance(p, str) and p[:1].isupper()), None)
+        section = getattr(sys.modules.get(model.__module__), tag, None) if tag else None
+        fields = list(getattr(section, "model_fields", {})) if section is not None else []
+        return "a section with " + ", ".join(fields) if fields else "a section"
+    return msg.removeprefix("Value error, ")
+
+
 def format_validation_error(exc: ValidationError, model: type[BaseModel], source: str, overrides: Sequence[str] = ()) -> str:
     set_keys = {parse_override(text)[0]: text for text in overrides}
     lines = []
+    unions: dict[tuple, list] = {}  # a key whose every alternative failed: what each would accept
     for error in exc.errors(include_url=False):
-        loc = tuple(p for p in error["loc"] if not (isinstance(p, str) and p[:1].isupper()) and p not in ("function-after", "function-before"))
+        tagged = any(isinstance(p, str) and _UNION_TAG.match(p) and p not in ("function-after", "function-before")
+                     for p in error["loc"])
+        loc = tuple(p for p in error["loc"] if not (isinstance(p, str) and (_UNION_TAG.match(p) or p in (
+            "function-after", "function-before"))))
         key = _dotted(loc)
         plain = ".".join(str(p) for p in loc if not isinstance(p, int))
         origin = next((f"--set {t}: " for k, t in set_keys.items()
@@ -181,13 +223,17 @@ def format_validation_error(exc: ValidationError, model: type[BaseModel], source
             lines.append(f"{origin}{key}: unknown key; allowed here: {', '.join(allowed)}")
         elif error["type"] == "missing":
             lines.append(f"{origin}{key}: required key is missing")
+        elif tagged and not isinstance(error["input"], dict) and len(loc) == len(error["loc"]) - 1:
+            unions.setdefault((origin, key, repr(error["input"])), []).append(_accepts(error, model, loc))
         else:
             message = error["msg"].removeprefix("Value error, ")
             if isinstance(error["input"], dict):  # a whole section (a check across its keys): name it, not its dump
                 lines.append(f"{origin}{key}: {message}")
             else:
                 lines.append(f"{origin}{key} = {error['input']!r}: {message}")
-    return f"{source}: " + "; ".join(dict.fromkeys(lines))
+    for (origin, key, value), accepts in unions.items():
+        lines.append(f"{origin}{key} = {value}: give " + " or ".join(dict.fromkeys(accepts)))
+    return f"{config_label(source)}: " + "; ".join(dict.fromkeys(lines))
 
 
 def validate(model: type[BaseModel], raw: dict, source: str, overrides: Sequence[str] = ()) -> BaseModel:

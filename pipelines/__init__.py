@@ -19,6 +19,9 @@ def available_pipelines() -> dict[str, Pipeline]:
 
 
 def get_pipeline(name: object, source: str) -> Pipeline:
+    from calibgraph.config import config_label
+
+    source = config_label(source)
     pipelines = available_pipelines()
     if name is None:
         raise ConfigError(f"{source}: pipeline: required key is missing; allowed: {', '.join(pipelines)}")

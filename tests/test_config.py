@@ -75,7 +75,22 @@ def test_gravity_from_location():
 def test_config_errors_name_key_value_and_allowed(override, expected):
     with pytest.raises(ConfigError, match=expected) as info:
         load_config("imu_intrinsics", [override])
-    assert "imu_intrinsics.yaml" in str(info.value)
+    # a packaged config is named by its name, not by where the virtual environment installed it
+    assert str(info.value).startswith("packaged config 'imu_intrinsics': ") and "site-packages" not in str(info.value)
+
+
+@pytest.mark.parametrize("override, expected", [
+    ("gravity=abc", "gravity = 'abc': give a number or a section with latitude_deg, height_m"),
+    ("gps.velocity=maybe", "gps.velocity = 'maybe': give auto or true or false"),
+    ("baro.sigma_m=abc", "baro.sigma_m = 'abc': give auto or a number"),
+])
+def test_a_key_of_several_forms_says_what_it_accepts_in_words(override, expected):
+    """A key that takes one of several forms: what each would accept, not the validation library's
+    message for every alternative ("gravity.float = ... valid dictionary or instance of ...")."""
+    with pytest.raises(ConfigError) as info:
+        load_config("flight", [override])
+    text = str(info.value)
+    assert expected in text and "instance of" not in text and ".float" not in text
 
 
 def test_bad_override_syntax_and_missing_config(tmp_path):
