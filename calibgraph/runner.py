@@ -47,6 +47,19 @@ def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str], tab
         raise CalibgraphError("no input: pass the recording with --input PATH or --input SENSOR=PATH")
     dataset = Dataset()
     input_cfg = getattr(config, "input", None)
+    seen: dict[Path, InputSpec] = {}
+    named: dict[str, InputSpec] = {}
+    for spec in inputs:  # the same file twice, or two files for one sensor: say which, do not guess
+        where = spec.path.absolute()
+        if where in seen:
+            raise CalibgraphError(f"--input {spec.path}: given twice (also as --input "
+                                  f"{seen[where].sensor + '=' if seen[where].sensor else ''}{seen[where].path}); pass it once")
+        seen[where] = spec
+        if spec.sensor is not None:
+            if spec.sensor in named:
+                raise CalibgraphError(f"--input {spec.sensor}= given twice ({named[spec.sensor].path} and {spec.path}): "
+                                      f"one recording per sensor; join the files, or crop with input.start / input.end")
+            named[spec.sensor] = spec
     for spec in inputs:
         if spec.sensor is not None and spec.sensor not in sensors:
             raise InputError(spec.path, f"sensor '{spec.sensor}' is not an input of this pipeline",
@@ -118,6 +131,16 @@ def run(
     """Run a pipeline; returns the context (and the pipeline, if ``with_pipeline``)."""
     pipeline, cfg, source = load_config(config, overrides)
     ref = load_reference(reference)
+    if ref is not None:
+        if not pipeline.reference_sections:
+            log.warning("calibgraph: warning: --reference %s: the %s pipeline compares with no reference; ignored",
+                        reference, pipeline.name)
+            ref = None
+        elif not any(section in ref for section in pipeline.reference_sections):
+            raise InputError(reference, f"not a reference for the {pipeline.name} pipeline: it has "
+                             f"{', '.join(map(str, ref)) or 'no sections'}, not {' or '.join(pipeline.reference_sections)}",
+                             hint=f"pass a calibration.yaml with a {pipeline.reference_sections[0]} section (T, K, b), "
+                                  f"e.g. one `calibgraph run {pipeline.name}` wrote")
     prior_paths = parse_priors(priors, pipeline)
     dataset = read_inputs(inputs, cfg, pipeline.sensors, pipeline.table_sensor)
     out = Path(out)

@@ -51,6 +51,7 @@ class Pipeline:
     sensors: tuple[str, ...]  # what --input names SENSOR=PATH can give
     summary: Callable[[Context], str]  # the text `calibgraph run` prints when done: tables of results
     table_sensor: str | None = None  # a one-sensor table given without SENSOR= is this sensor's
+    reference_sections: tuple[str, ...] = ()  # the calibration.yaml sections --reference compares with
 
     def run(self, ctx: Context) -> None:
         for i, stage in enumerate(self.stages, start=1):

@@ -271,6 +271,7 @@ PIPELINE = Pipeline(
     config_model=ImuIntrinsicsConfig,
     stages=(AccelerometerStage(), GyroscopeStage(), JointStage(), CalibrationFileStage(), ReportStage()),
     sensors=("accel", "gyro"),
+    reference_sections=("accelerometer", "gyroscope"),
     summary=summary,
 )
 

@@ -360,6 +360,7 @@ PIPELINE = Pipeline(
     stages=(MagCalibrationStage(), AlignmentStage(), ExportsStage(), CalibrationFileStage(), ReportStage()),
     sensors=("mag", "accel"),
     table_sensor="mag",
+    reference_sections=("magnetometer",),
     summary=summary,
 )
 

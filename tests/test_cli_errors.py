@@ -301,3 +301,27 @@ def test_a_folder_without_what_a_reader_needs_says_what_is_missing(tmp_path):
         read_input(bag)
     text = str(err.value)
     assert "metadata.yaml" in text and "rosbag2_2024_0.db3" in text and "not a file" not in text
+
+
+def test_inputs_given_twice_and_a_reference_of_another_pipeline(tmp_path):
+    """Accepted silently before: the same file twice, two files for one sensor, a --reference that
+    another pipeline wrote. Each is now an error that names both, or a warning where harmless."""
+    from calibgraph.errors import CalibgraphError, InputError
+    from calibgraph.runner import InputSpec, run
+    from calibgraph.simulate_mag import simulate_from_config
+
+    simulate_from_config("simulate_mag", tmp_path / "sim")
+    mag = tmp_path / "sim" / "mag.txt"
+    other = tmp_path / "mag2.txt"
+    other.write_bytes(mag.read_bytes())
+    with pytest.raises(CalibgraphError, match="given twice"):
+        run("magnetometer", [InputSpec.parse(f"mag={mag}"), InputSpec.parse(str(mag))], tmp_path / "o1", [])
+    with pytest.raises(CalibgraphError, match=r"--input mag= given twice .*mag.txt and .*mag2.txt"):
+        run("magnetometer", [InputSpec.parse(f"mag={mag}"), InputSpec.parse(f"mag={other}")], tmp_path / "o2", [])
+    imu_ref = tmp_path / "imu.yaml"
+    imu_ref.write_text("accelerometer: {T: [[1, 0, 0], [0, 1, 0], [0, 0, 1]], K: [1, 1, 1], b: [0, 0, 0]}\n")
+    with pytest.raises(InputError) as err:
+        run("magnetometer", [InputSpec.parse(f"mag={mag}")], tmp_path / "o3", ["report.plots=false"],
+            reference=imu_ref)
+    assert "not a reference for the magnetometer pipeline" in str(err.value) and "accelerometer" in str(err.value)
+    assert not (tmp_path / "o3").exists()  # nothing half-written
