@@ -108,7 +108,40 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("log", metavar="[SENSOR=]LOG",
                    help="the log (.tlog, .ulg, .bin, ...) or table; SENSOR=PATH names a one-sensor table's sensor")
     p.add_argument("--json", action="store_true", help="print one JSON object (see docs/inspect.md)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="how to read it, as in `calibgraph run`: input.time_scale (a table's time column times "
+                        "this is seconds, e.g. 1e-3 for ms), input.rate_hz (a table without time), input.topics "
+                        "(ROS bags)")
     p.set_defaults(handler=run)
+
+
+INSPECT_KEYS = {"input.time_scale": float, "input.rate_hz": float, "input.topics": list}
+
+
+def _options(overrides: list[str], sensor: str | None):
+    """TableOptions from ``--set input.*`` items (the keys `calibgraph run` reads inputs with)."""
+    from calibgraph.config import parse_override
+    from calibgraph.errors import ConfigError
+    from calibgraph.readers import TableOptions
+
+    given: dict = {}
+    for text in overrides:
+        key, value = parse_override(text)
+        kind = INSPECT_KEYS.get(key)
+        if kind is None:
+            raise ConfigError(f"--set {text}: inspect reads with {', '.join(INSPECT_KEYS)} only")
+        try:
+            if kind is float:
+                value = float(value)
+                if not value > 0:
+                    raise ValueError
+            elif isinstance(value, str):
+                value = [value]
+            given[key.split(".", 1)[1]] = value
+        except (TypeError, ValueError):
+            raise ConfigError(f"--set {text}: {key} takes a number > 0") from None
+    return TableOptions(sensor=sensor, time_scale=given.get("time_scale", 1.0), rate_hz=given.get("rate_hz"),
+                        topics=tuple(given["topics"]) if given.get("topics") else None)
 
 
 def _parse_target(text: str) -> tuple[Path, str | None]:
@@ -119,12 +152,13 @@ def _parse_target(text: str) -> tuple[Path, str | None]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from calibgraph.readers import TableOptions, read_input
+    from calibgraph.readers import read_input
 
     path, sensor = _parse_target(args.log)
+    options = _options(getattr(args, "overrides", []) or [], sensor)
     if not path.exists():
         raise InputError(path, "no such file", hint="check the path given to inspect")
-    dataset = read_input(path, TableOptions(sensor=sensor))
+    dataset = read_input(path, options)
     summary = summarize(dataset)
     if args.json:
         print(json.dumps(summary, indent=2, allow_nan=False, ensure_ascii=False))

@@ -110,3 +110,16 @@ def test_summary_of_edge_streams() -> None:
     out = summarize(Dataset(streams=[gappy, single], notes=["a warning"]))
     assert out["dropped"] == 0 and out["warnings"] == ["a warning"]
     json.dumps(out, allow_nan=False)
+
+
+def test_a_table_in_milliseconds_inspected_with_set(tmp_path: Path, capsys) -> None:
+    """The error says to set input.time_scale: inspect takes --set as run does."""
+    table = tmp_path / "imu.txt"
+    table.write_text("".join(f"{i * 10} 0 0 -9.81 0 0 0\n" for i in range(200)))  # t in ms, 100 Hz
+    assert main(["inspect", str(table)]) == 2
+    assert "input.time_scale" in capsys.readouterr().err
+    assert main(["inspect", str(table), "--json", "--set", "input.time_scale=1e-3"]) == 0
+    streams = _strict(capsys.readouterr().out)["streams"]
+    assert [s["sensor"] for s in streams] == ["accel", "gyro"] and streams[0]["rate_hz"] == pytest.approx(100.0)
+    assert main(["inspect", str(table), "--set", "static.window=1"]) == 2
+    assert "inspect reads with input.time_scale" in capsys.readouterr().err
