@@ -17,6 +17,7 @@ from pathlib import Path
 
 from calibgraph import __version__
 from calibgraph.errors import CalibgraphError
+from calibgraph.output import terminate_as_interrupt
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -143,6 +144,7 @@ def _cmd_factors(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     _setup_logging(getattr(args, "quiet", False))
+    terminate_as_interrupt()
     commands = {"run": _cmd_run, "simulate": _cmd_simulate, "factors": _cmd_factors}
     try:
         if args.command not in commands:

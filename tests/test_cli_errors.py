@@ -325,3 +325,28 @@ def test_inputs_given_twice_and_a_reference_of_another_pipeline(tmp_path):
             reference=imu_ref)
     assert "not a reference for the magnetometer pipeline" in str(err.value) and "accelerometer" in str(err.value)
     assert not (tmp_path / "o3").exists()  # nothing half-written
+
+
+def test_sigterm_stops_a_run_like_ctrl_c(tmp_path, calibgraph_exe):
+    """A scheduler's SIGTERM: exit 130 with the interrupted message, no temporary folder beside or
+    inside --out, and an earlier result in --out left as it was."""
+    import signal
+    import subprocess
+    import time
+
+    from calibgraph.simulate_flight import simulate_flight_from_config
+
+    simulate_flight_from_config("simulate_flight", tmp_path / "sim", ["duration_s=240", "outputs=[tlog]"])
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "calibration.yaml").write_text("earlier: true\n")
+    proc = subprocess.Popen([calibgraph_exe, "run", "flight", "--input", str(tmp_path / "sim" / "session.tlog"),
+                             "--out", str(out)], cwd=tmp_path, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    time.sleep(4.0)  # into the solve (the run takes about 15 s)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()
+    assert "interrupted" in err.decode()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "sim"]
+    assert sorted(p.name for p in out.iterdir()) == ["calibration.yaml"]
+    assert (out / "calibration.yaml").read_text() == "earlier: true\n"

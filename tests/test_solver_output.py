@@ -82,3 +82,29 @@ def test_atomic_directory(tmp_path):
         with atomic_directory(mine):
             pass
     assert (mine / "thesis.tex").read_text() == "precious"
+
+
+def test_an_existing_result_is_replaced_in_place(tmp_path):
+    """--out on an existing folder (a mount point, say: it cannot be renamed) is never renamed: the
+    new result moves into it, the earlier one is gone, nothing temporary is left inside or beside
+    it; a failing run leaves the earlier result as it was."""
+    import os
+
+    target = tmp_path / "out"
+    with atomic_directory(target) as tmp:
+        (tmp / "calibration.yaml").write_text("one")
+        (tmp / "old_only.csv").write_text("x")
+    inode = os.stat(target).st_ino
+    with atomic_directory(target) as tmp:
+        (tmp / "calibration.yaml").write_text("two")
+        (tmp / "report").mkdir()
+    assert os.stat(target).st_ino == inode  # the same folder: not renamed
+    assert sorted(p.name for p in target.iterdir()) == ["calibration.yaml", "report"]
+    assert (target / "calibration.yaml").read_text() == "two"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_directory(target) as tmp:
+            (tmp / "calibration.yaml").write_text("three, half")
+            raise KeyboardInterrupt  # Ctrl-C, or SIGTERM through terminate_as_interrupt
+    assert (target / "calibration.yaml").read_text() == "two"
+    assert sorted(p.name for p in target.iterdir()) == ["calibration.yaml", "report"]
