@@ -76,6 +76,8 @@ def read_inputs(inputs: Sequence[InputSpec], config, sensors: Sequence[str], tab
         for stream in part.streams:
             log.info("read %s[%d] from %s: %d samples at %.1f Hz (%s)", stream.sensor, stream.instance,
                      stream.source, stream.count, stream.rate_hz, stream.units)
+        for note in part.notes:  # what the reader dropped or assumed (also in calibration.yaml's notes)
+            log.info("  %s", note)
         dataset.extend(part)
     for f in dataset.inputs:
         f.sha256  # noqa: B018  hash what was read now, before the pipeline runs

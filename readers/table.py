@@ -168,12 +168,18 @@ def _to_dataset(path: Path, options: TableOptions, header: list[str] | None, dat
     if numbers is None:  # the fast path: clean data, so no message below needs the file's line numbers
         numbers = list(range(1, len(data) + 1))
     bad = ~np.isfinite(data)
-    if bad.any():
+    notes: list[str] = []
+    if bad.any():  # a recoverable fault (a driver's NaN between updates): dropped with a count
         row, col = np.argwhere(bad)[0]
-        raise InputError(
-            path, f"line {numbers[row]} has {data[row, col]} (NaN or infinite); {int(bad.any(axis=1).sum())} rows do",
-            field=names[col], hint="remove those rows or fill them before calibrating",
-        )
+        rows = bad.any(axis=1)
+        first = f"line {numbers[row]} has {data[row, col]} (NaN or infinite)"
+        if 2 * int(rows.sum()) > len(data):
+            raise InputError(path, f"{first}; {int(rows.sum())} of {len(data)} rows do, more than half", field=names[col],
+                             hint="remove those rows or fill them before calibrating")
+        notes.append(f"{path}: dropped {int(rows.sum())} of {len(data)} rows with a NaN or infinite value (the first: "
+                     f"{first} in column {names[col]})")
+        data = data[~rows]
+        numbers = [n for n, b in zip(numbers, rows) if not b]
 
     has_time = ncols in (4, 7)
     if has_time:
@@ -220,4 +226,4 @@ def _to_dataset(path: Path, options: TableOptions, header: list[str] | None, dat
                 hint=f"name the sensor before the path, one of {', '.join(takes)}: --input {takes[0]}={path}",
             )
         streams.append(Stream(sensor, 0, t, np.ascontiguousarray(values), "as recorded", source, path))
-    return Dataset(streams=streams, inputs=[InputFile.of(path, "table")])
+    return Dataset(streams=streams, inputs=[InputFile.of(path, "table")], notes=notes)

@@ -87,13 +87,15 @@ def case_empty(tmp: Path, session: Path) -> Case:
 
 
 def case_nan_rows(tmp: Path, session: Path) -> Case:
+    """Most rows NaN: not a recoverable dropout (a few NaN rows are dropped with a count: see
+    test_a_few_nan_rows_are_dropped_with_a_count)."""
     lines = _lines(session)
-    for number in (101, 250):  # 1-based line numbers; the 4th token is az
+    for number in range(101, len(lines) + 1):  # 1-based line numbers; the 4th token is az
         tokens = lines[number - 1].split()
         tokens[3] = "nan"
         lines[number - 1] = " ".join(tokens)
     path = _write(tmp / "nan.txt", lines)
-    return Case(["nan.txt"], [path], "nan.txt", [r"\bline 101\b", r"\baz\b", r"(?i)nan"])
+    return Case(["nan.txt"], [path], "nan.txt", [r"\bline 101\b", r"\baz\b", r"(?i)nan", r"more than half"])
 
 
 def case_time_not_increasing(tmp: Path, session: Path) -> Case:
@@ -350,3 +352,20 @@ def test_sigterm_stops_a_run_like_ctrl_c(tmp_path, calibgraph_exe):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "sim"]
     assert sorted(p.name for p in out.iterdir()) == ["calibration.yaml"]
     assert (out / "calibration.yaml").read_text() == "earlier: true\n"
+
+
+def test_a_few_nan_rows_are_dropped_with_a_count(tmp_path):
+    """A table with NaN rows (a driver's gaps): the rows are dropped, counted in the notes, and the
+    run goes on."""
+    from calibgraph.readers import read_input
+
+    rows = [f"{i * 0.01:.2f} 0.2 0.0 0.4" for i in range(300)]
+    for i in (10, 11, 200):
+        rows[i] = f"{i * 0.01:.2f} nan nan nan"
+    table = tmp_path / "mag.txt"
+    table.write_text("\n".join(rows) + "\n")
+    from calibgraph.readers import TableOptions
+
+    ds = read_input(table, TableOptions(sensor="mag"))
+    assert ds.streams[0].count == 297
+    assert any("dropped 3 of 300 rows with a NaN or infinite value" in n and "line 11" in n for n in ds.notes)

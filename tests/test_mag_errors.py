@@ -14,12 +14,12 @@ REPO = Path(__file__).resolve().parents[1]
 MAG_CONFIG = REPO / "configs" / "magnetometer.yaml"
 
 
-def _table(path: Path, data: np.ndarray, nan_line: int | None = None) -> Path:
+def _table(path: Path, data: np.ndarray, nan_from: int | None = None) -> Path:
     lines = ["# t x y z"] + [" ".join(f"{v:.9g}" for v in row) for row in data]
-    if nan_line is not None:  # 1-based line number; the 3rd token is y
-        tokens = lines[nan_line - 1].split()
+    for number in range(nan_from or len(lines) + 1, len(lines) + 1):  # 1-based line numbers; the 3rd token is y
+        tokens = lines[number - 1].split()
         tokens[2] = "nan"
-        lines[nan_line - 1] = " ".join(tokens)
+        lines[number - 1] = " ".join(tokens)
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -57,8 +57,9 @@ def case_all_zero_field(tmp: Path, hand):
 
 
 def case_nan_rows(tmp: Path, hand):
-    path = _table(tmp / "nan.txt", hand, nan_line=40)
-    return ["mag=nan.txt"], [path], "nan.txt", [r"\bline 40\b", r"(?i)nan", r"\by\b"], []
+    """Most rows NaN (a few are dropped with a count, and the run goes on: test_nan_samples_dropped)."""
+    path = _table(tmp / "nan.txt", hand, nan_from=40)
+    return ["mag=nan.txt"], [path], "nan.txt", [r"\bline 40\b", r"(?i)nan", r"\by\b", r"more than half"], []
 
 
 def case_too_few_samples(tmp: Path, hand):
@@ -114,3 +115,20 @@ def test_bad_magnetometer_input_is_refused_cleanly(make, tmp_path, hand, run_cal
         args += ["--set", text]
     proc = run_calibgraph([*args, "--out", OUT, "-q"], cwd=tmp_path)
     assert_clean_error(proc, tmp_path, digests, names, expect)
+
+
+def test_nan_samples_dropped(tmp_path, hand):
+    """Half the samples NaN, as a Phidgets driver publishes between updates: dropped with a count,
+    and the calibration goes on with the rest."""
+    from calibgraph.runner import InputSpec, run
+
+    data = hand.copy()
+    data[1::3, 1:] = np.nan  # a third of the samples
+    path = _table(tmp_path / "gappy.txt", data)
+    ctx = run("magnetometer", [InputSpec.parse(f"mag={path}")], tmp_path / "out", ["report.plots=false"])
+    assert any(f"dropped {len(data[1::3])} of {len(data)} rows with a NaN" in n for n in ctx.dataset.notes)
+    full = run("magnetometer", [InputSpec.parse(f"mag={_table(tmp_path / 'all.txt', hand)}")], tmp_path / "all",
+               ["report.plots=false"])
+    a, b = ctx.results["magnetometer"], full.results["magnetometer"]
+    assert abs(a.residual_rms - b.residual_rms) < 0.1 * b.residual_rms  # the same fit, on two thirds of the data
+    np.testing.assert_allclose(a.theta, b.theta, atol=0.02)

@@ -284,12 +284,9 @@ def _check_samples(stream: Stream, min_samples: int) -> tuple[np.ndarray, np.nda
         raise InputError(stream.path, f"the {stream.sensor} stream has {raw.shape[1]} columns, not x y z")
     finite = np.all(np.isfinite(raw), axis=1)
     notes = []
-    if not finite.all():
+    if not finite.all():  # drivers that publish NaN between updates: drop them, go on with the rest
         bad = int((~finite).sum())
-        if bad > 0.1 * len(raw):
-            raise InputError(stream.path, f"{bad} of {len(raw)} magnetometer samples are NaN or infinite",
-                             field=stream.source, hint="remove those rows or record again")
-        notes.append(f"{stream.path}: dropped {bad} magnetometer samples that were NaN or infinite")
+        notes.append(f"{stream.path}: dropped {bad} of {len(raw)} magnetometer samples that were NaN or infinite")
         log.warning("magnetometer: %s", notes[-1])
     index = np.flatnonzero(finite)
     x = raw[index]
