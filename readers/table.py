@@ -8,6 +8,13 @@ Column layouts (time in seconds):
   spaced at ``rate_hz``, which must then be given for 6 columns; without it a 3-column table's
   "time" is the row number (enough for calibrations that need no time, like the magnetometer's).
 
+A header line (the first non-comment line, not numeric) names the columns, and they are read by
+name in any order: ``t``/``time``/``timestamp``; ``ax ay az`` (``acc_x``, ``accel_x``, ...);
+``gx gy gz`` (``gyro_x``, ``wx``, ``omega_x``, ...); ``mx my mz`` (``mag_x``, ...) or plain ``x y
+z``; a unit after the name (``ax[m/s^2]``, ``gx (rad/s)``) is allowed. A header that cannot be
+mapped is an error naming its columns; only a table without a header falls back to the order
+above. A ``# ...`` comment line is a comment, not a header.
+
 Values are kept as recorded (units ``as recorded``): a pipeline that needs SI works out the
 scale from the data and states it.
 """
@@ -26,6 +33,66 @@ from calibgraph.dataset import Dataset, InputFile, Stream
 from calibgraph.errors import InputError
 
 _SPLIT = re.compile(r"[,;\s]+")
+_TIME_NAMES = {"t", "time", "timestamp", "stamp", "sec", "secs", "seconds", "time_s", "t_s"}
+_PREFIXES = {
+    "accel": {"a", "acc", "accel", "accelerometer", "linear_acceleration", "la"},
+    "gyro": {"g", "gyr", "gyro", "gyroscope", "w", "omega", "angular_velocity", "av", "rate"},
+    "mag": {"m", "mag", "magnetometer", "magnetic_field", "b"},
+}
+_SPELLINGS = "t (or time, timestamp), ax ay az (acc_x ...), gx gy gz (gyro_x, wx ...), mx my mz (mag_x ...) or x y z"
+
+
+def _role(token: str) -> tuple[str | None, str] | None:
+    """A header token's (sensor or None for a plain axis, axis 't'/'x'/'y'/'z'), or None."""
+    name = re.sub(r"[\[(].*$", "", token.strip().lower())  # a unit after the name: ax[m/s^2], gx (rad/s)
+    name = re.sub(r"[^a-z0-9_]", "", name).strip("_")
+    if name in _TIME_NAMES:
+        return None, "t"
+    m = re.fullmatch(r"([a-z_]*?)_?([xyz])", name)
+    if m is None:
+        return None
+    prefix, axis = m.group(1).rstrip("_"), m.group(2)
+    if not prefix:
+        return None, axis
+    sensor = next((sensor for sensor, names in _PREFIXES.items() if prefix in names), None)
+    return (sensor, axis) if sensor else None
+
+
+def _by_header(path: Path, header: list[str], ncols: int, named: str | None) -> tuple[list[int], str | None]:
+    """The column order (canonical: t, then accel x y z and gyro x y z, or one sensor's x y z) the
+    header says, and the one sensor it names (None: plain x y z)."""
+    if len(header) != ncols:
+        raise InputError(path, f"the header names {len(header)} columns ({' '.join(header)}), the rows have {ncols}",
+                         hint="fix the header, or remove it for the default order")
+    roles = [_role(t) for t in header]
+    unknown = [t for t, r in zip(header, roles) if r is None]
+    if unknown:
+        raise InputError(path, f"header column{'s' if len(unknown) > 1 else ''} {', '.join(repr(u) for u in unknown)} "
+                         f"not understood (header: {' '.join(header)})", hint=f"name the columns {_SPELLINGS}")
+    where = {}
+    for i, role in enumerate(roles):
+        if role in where:
+            raise InputError(path, f"the header names {header[where[role]]!r} and {header[i]!r}: the same column twice",
+                             hint=f"name the columns {_SPELLINGS}")
+        where[role] = i
+    order = [where[(None, "t")]] if (None, "t") in where else []
+    sensors = sorted({r[0] for r in roles if r[1] != "t"}, key=lambda x: (x is None, x or ""))
+    if set(sensors) == {"accel", "gyro"} and ncols - len(order) == 6:
+        order += [where.get(("accel", a), -1) for a in "xyz"] + [where.get(("gyro", a), -1) for a in "xyz"]
+        sensor = None
+    elif len(sensors) == 1 and ncols - len(order) == 3:
+        sensor = sensors[0]
+        order += [where.get((sensor, a), -1) for a in "xyz"]
+        if sensor is not None and named is not None and sensor != named:
+            raise InputError(path, f"the header names {sensor} columns ({' '.join(header)}) but the input says {named}=",
+                             hint=f"pass it as --input {sensor}={path}, or fix the header")
+    else:
+        raise InputError(path, f"the header ({' '.join(header)}) does not name one sensor's x y z or the "
+                         "accelerometer's and the gyroscope's", hint=f"name the columns {_SPELLINGS}")
+    if -1 in order or ((None, "t") not in where and ncols in (4, 7)):
+        raise InputError(path, f"the header ({' '.join(header)}) misses an axis or the time column",
+                         hint=f"name the columns {_SPELLINGS}")
+    return order, sensor
 
 
 @dataclass(frozen=True)
@@ -165,6 +232,11 @@ def _to_dataset(path: Path, options: TableOptions, header: list[str] | None, dat
     """Streams of a parsed table; ``numbers`` are the file's line numbers of the rows (for messages)."""
     ncols = data.shape[1]
     names = _column_names(ncols, options.sensor)
+    header_sensor = None
+    if header is not None:  # the columns by name, in any order
+        order, header_sensor = _by_header(path, header, ncols, options.sensor)
+        data = data[:, order]
+        names = [header[i] for i in order]
     if numbers is None:  # the fast path: clean data, so no message below needs the file's line numbers
         numbers = list(range(1, len(data) + 1))
     bad = ~np.isfinite(data)
@@ -218,7 +290,7 @@ def _to_dataset(path: Path, options: TableOptions, header: list[str] | None, dat
         streams.append(Stream("accel", 0, t, np.ascontiguousarray(values[:, :3]), "as recorded", source, path))
         streams.append(Stream("gyro", 0, t, np.ascontiguousarray(values[:, 3:]), "as recorded", source, path))
     else:
-        sensor = options.sensor or options.table_sensor
+        sensor = options.sensor or header_sensor or options.table_sensor
         if sensor is None:
             takes = [x for x in options.sensors if x in ("accel", "gyro", "mag")] or list(options.sensors)
             raise InputError(
