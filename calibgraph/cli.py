@@ -40,8 +40,12 @@ def _parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="write a simulated recording with known truth")
     sim.add_argument("config", nargs="?", default="simulate_imu",
                      help="simulation config (default: simulate_imu; also simulate_mag, simulate_flight = flight)")
-    sim.add_argument("--out", "-o", required=True, type=Path, help="folder for session.tlog, session.txt, truth.yaml")
-    sim.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides")
+    sim.add_argument("--out", "-o", required=True, type=Path,
+                     help="folder for the session and its truth: simulate_imu writes session.tlog, session.txt; "
+                          "simulate_mag mag.txt; flight session.tlog, session.bag (session.bin), truth.csv; each "
+                          "truth.yaml. The command to run on it is printed last")
+    sim.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                     help="override a key of the simulation config, e.g. --set duration_s=300 (repeatable)")
     sim.add_argument("--quiet", "-q", action="store_true")
 
     fac = sub.add_parser("factors", help="list the registered factors (built in and plugins)")
@@ -120,6 +124,14 @@ def _cmd_simulate(args) -> int:
     files = simulate_from_config(args.config, args.out, args.overrides)
     for f in files:
         print(f)
+    if raw.get("simulate") == "magnetometer_session":
+        table = next((f for f in files if f.suffix == ".txt"), None)
+        if table is not None:
+            print(f"next: calibgraph run magnetometer --input {table} --out {args.out}-out")
+    else:
+        session = next((f for f in files if f.name == "session.txt"), None)
+        if session is not None:
+            print(f"next: calibgraph run imu_intrinsics --input {session} --out {args.out}-out")
     return 0
 
 

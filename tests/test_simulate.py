@@ -1,6 +1,7 @@
 """calibgraph simulate: files, truth, and the tlog and table agreeing; a run on the tlog."""
 
 import numpy as np
+import pytest
 import yaml
 
 from calibgraph.cli import main
@@ -57,3 +58,18 @@ def test_crop_keeps_the_asked_span():
     assert a.t[0] == 1010.0 and a.t[-1] == 1040.0 and a.count == 61
     assert ds.sensors() == ["accel"]  # the gyro started after the span: its stream is gone
     assert any("input.start" in n for n in ds.notes)
+
+
+@pytest.mark.parametrize("config", ["simulate_imu", "simulate_mag"])
+def test_simulate_prints_the_command_to_run_next_and_it_runs(run_calibgraph, tmp_path, config):
+    """`calibgraph simulate` ends with the `calibgraph run` line for what it wrote; that line works."""
+    import shlex
+
+    done = run_calibgraph(["simulate", config, "--out", str(tmp_path / "sim"), "--set", "seed=3"], tmp_path)
+    assert done.returncode == 0, done.stderr
+    last = done.stdout.strip().splitlines()[-1]
+    assert last.startswith("next: calibgraph run ")
+    args = shlex.split(last.removeprefix("next: calibgraph "))
+    ran = run_calibgraph(args + ["--set", "report.plots=false"], tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    assert (tmp_path / "sim-out" / "calibration.yaml").is_file()
