@@ -1,5 +1,7 @@
 """Analytic Jacobians of the factors against numerical differentiation; the GTSAM wrapping."""
 
+import re
+
 import gtsam
 import numpy as np
 import pytest
@@ -89,7 +91,9 @@ def test_registry_lists_builtins_with_models():
     assert {"triad_norm", "vector_prior"} <= set(factors)
     for name, cls in factors.items():
         assert cls.variables, name
-        assert "r" in cls.model() and len(cls.summary()) > 20, name
+        # the model as a formula (``... = ...``) in its docstring, as docs/writing-a-factor.md asks
+        assert re.search(r"``[^`]*=[^`]*``", cls.model()), name
+        assert cls.name == name and cls.summary() and cls.summary() in cls.model(), name
     with pytest.raises(ConfigError, match="triad_norm"):
         get_factor("no_such_factor")
 

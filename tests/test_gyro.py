@@ -43,6 +43,14 @@ def test_pair_residual_jacobian_is_exact(structure):
     f = lambda th: _core.gyro_pair_residuals(t, raw, begin, end, u0, u1, th, model.basis, False)[0].ravel()
     np.testing.assert_allclose(jac.reshape(9, -1), numerical_jacobian(f, theta, 1e-6), rtol=1e-6, atol=1e-8)
     np.testing.assert_allclose(r, np.einsum("pji,pj->pi", rot, u0) - u1, atol=1e-14)
+    # against an independent rotation: a constant raw rate turns the body by Exp(w dt) over each
+    # interval, w = T K (raw - b) (written here from the model's parts, not from the kernel)
+    raw_c = np.tile([0.4, -0.2, 0.9], (n, 1))
+    r_c = _core.gyro_pair_residuals(t, raw_c, begin, end, u0, u1, theta, model.basis, False)[0]
+    w = model.T(theta) @ np.diag(model.K(theta)) @ (raw_c[0] - model.b(theta))
+    for p in range(3):
+        R = exp_so3(w * (t[end[p]] - t[begin[p]]))
+        np.testing.assert_allclose(r_c[p], R.T @ u0[p] - u1[p], atol=1e-10)
 
 
 def test_rk4_integrates_known_rotations():

@@ -54,8 +54,16 @@ def test_detector_finds_the_known_intervals():
     for (s, e), fs, fe in zip(truth, found.starts, found.ends):
         # edges within one window (100 samples) of the truth, and never into the motion
         assert s <= fs <= s + 100 and e - 100 <= fe <= e
-    # a stricter threshold finds no more intervals than a looser one
-    assert len(det.intervals(1.1, 1.0)) >= 0 and len(det.intervals(50.0, 1.0)) <= len(truth)
+    # a stricter threshold keeps less of the signal as still, and never runs into the motion
+    kept = {}
+    for m in (1.1, 4.0, 50.0):
+        iv = det.intervals(m, 1.0)
+        kept[m] = int(sum(e - s for s, e in zip(iv.starts, iv.ends)))
+        if m <= 4.0:
+            for fs, fe in zip(iv.starts, iv.ends):
+                assert any(s <= fs and fe <= e for s, e in truth), (m, fs, fe)
+    assert kept[1.1] < kept[4.0] <= kept[50.0]
+    assert len(det.intervals(50.0, 1.0)) <= len(truth)
 
 
 def test_detector_refuses_a_moving_start():
