@@ -267,8 +267,9 @@ def test_valid_session_writes_results(tmp_path: Path, short_session: Path, run_c
     assert all(name in html for name in pngs), "report.html does not show every plot"
     result = yaml.safe_load((out / "calibration.yaml").read_text())
     truth = yaml.safe_load((short_session / "truth.yaml").read_text())
-    np.testing.assert_allclose(result["accelerometer"]["K"], truth["accelerometer"]["K"], atol=2e-3)
-    np.testing.assert_allclose(result["accelerometer"]["b"], truth["accelerometer"]["b"], atol=2e-2)
+    for name in ("K", "b"):  # within 4 of the sigmas the run reports (not a fixed tolerance)
+        est, sig = np.asarray(result["accelerometer"][name]), np.asarray(result["accelerometer"]["sigma"][name])
+        assert np.all(np.abs(est - np.asarray(truth["accelerometer"][name])) <= 4 * sig), (name, est, sig)
     assert result["inputs"][0]["sha256"] == before == sha256(table)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(f".{OUT}.")]
 

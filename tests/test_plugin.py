@@ -61,10 +61,12 @@ def write_config(path: Path, factors: list[dict]) -> Path:
     return path
 
 
-def calibrated_K(run_calibgraph, config: Path, session: Path, cwd: Path, env=None) -> np.ndarray:
+def calibrated_K(run_calibgraph, config: Path, session: Path, cwd: Path, env=None, with_sigma: bool = False):
     proc = run_calibgraph(["run", config, "--input", session / "session.txt", "--out", OUT, "--quiet"], cwd, env)
     assert proc.returncode == 0, proc.stderr
-    return np.array(yaml.safe_load((cwd / OUT / "calibration.yaml").read_text())["accelerometer"]["K"])
+    acc = yaml.safe_load((cwd / OUT / "calibration.yaml").read_text())["accelerometer"]
+    K = np.array(acc["K"])
+    return (K, np.array(acc["sigma"]["K"])) if with_sigma else K
 
 
 # ---------------------------------------------------------------------------------------------
@@ -104,9 +106,10 @@ def test_equal_scales_factor_in_a_calibration(plugin_env, run_calibgraph, short_
 
     plain_dir, equal_dir = tmp_path / "plain", tmp_path / "equal"
     plain_dir.mkdir(), equal_dir.mkdir()
-    plain = calibrated_K(run_calibgraph, write_config(tmp_path / "plain.yaml", []), short_session, plain_dir)
+    plain, sigma = calibrated_K(run_calibgraph, write_config(tmp_path / "plain.yaml", []), short_session, plain_dir,
+                                with_sigma=True)
     assert np.ptp(plain) / plain.mean() > 0.01, plain
-    np.testing.assert_allclose(plain, truth, atol=2e-3)
+    assert np.all(np.abs(plain - truth) <= 4 * sigma), (plain, sigma, truth)  # within the sigmas the run reports
 
     config = write_config(tmp_path / "equal.yaml", [{"name": FACTOR, "params": {"sigma": 1.0e-6}}])
     equal = calibrated_K(run_calibgraph, config, short_session, equal_dir, plugin_env)
