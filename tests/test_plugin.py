@@ -203,3 +203,34 @@ def test_from_config_refuses_bad_params(plugin_module) -> None:
         factor_cls.from_config(binding, {})
     with pytest.raises(ValueError, match="unknown params"):
         factor_cls.from_config(binding, {"sigma": 1.0, "sigmas": 2.0})
+
+
+def test_the_docs_example_runs_as_written(tmp_path: Path, run_calibgraph, short_session: Path) -> None:
+    """docs/writing-a-factor.md's code blocks, as they are: the module and pyproject.toml become a
+    package, pip installs it, `calibgraph factors` lists its factor, the page's Jacobian test
+    passes, and the page's config entry runs a calibration with it."""
+    import re
+
+    doc = (REPO / "docs" / "writing-a-factor.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```(\w+)\n(.*?)```", doc, flags=re.DOTALL)
+    module = next(code for lang, code in blocks if lang == "python" and "class EqualScalesFactor" in code)
+    test_code = next(code for lang, code in blocks if lang == "python" and "def test_jacobian" in code)
+    pyproject = next(code for lang, code in blocks if lang == "toml")
+    src, target = tmp_path / "src", tmp_path / "site"
+    src.mkdir()
+    (src / "calibgraph_example_plugin.py").write_text(module)
+    (src / "pyproject.toml").write_text(pyproject)
+    proc = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation", "--no-index",
+                           "--disable-pip-version-check", "--quiet", "--target", str(target), str(src)],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(target), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    listed = run_calibgraph(["factors"], tmp_path, env)
+    assert listed.returncode == 0 and FACTOR in listed.stdout and "failed to load" not in listed.stderr, listed.stderr
+    ran = subprocess.run([sys.executable, "-c", test_code + "\ntest_jacobian()\n"], capture_output=True, text=True,
+                         env=env, cwd=tmp_path, timeout=120)
+    assert ran.returncode == 0, ran.stderr
+    entry = next(code for lang, code in blocks if lang == "yaml" and "example.equal_scales" in code)
+    factors = yaml.safe_load(entry)["accelerometer"]["factors"]
+    K = calibrated_K(run_calibgraph, write_config(tmp_path / "doc.yaml", factors), short_session, tmp_path, env)
+    assert np.ptp(K) / K.mean() < 1e-4, K
