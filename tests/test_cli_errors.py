@@ -370,3 +370,18 @@ def test_a_few_nan_rows_are_dropped_with_a_count(tmp_path):
     ds = read_input(table, TableOptions(sensor="mag"))
     assert ds.streams[0].count == 297
     assert any("dropped 3 of 300 rows with a NaN or infinite value" in n and "line 11" in n for n in ds.notes)
+
+
+def test_si_readings_show_the_scale_error_to_its_sigma(tmp_path: Path, short_session: Path, run_calibgraph) -> None:
+    """An SI table's K is the scale itself: the table shows K - 1 with the digits its sigma needs,
+    not a '1/K [m/s^2 per m/s²] 0.98' row."""
+    proc = run_calibgraph(["run", IMU_CONFIG, "--input", short_session / "session.txt", "--out", OUT, "--quiet",
+                           "--set", "report.plots=false", *SHORT_RUN], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "1/K" not in proc.stdout and "per m/s" not in proc.stdout
+    rows = [line.split() for line in proc.stdout.splitlines() if "(scale error)" in line]
+    assert len(rows) == 6, proc.stdout  # accelerometer and gyroscope, three axes each
+    for row in rows:
+        value, sigma = row[-2], float(row[-1])
+        decimals = len(value.split(".")[1])
+        assert 10.0 ** -decimals <= sigma, (value, sigma)  # the last digit shown is below the sigma

@@ -137,15 +137,34 @@ def triad_rows(result, section: str, reference: dict | None, units: str, si: str
     for k, axis in enumerate("xyz"):
         refv = f"{ref['K'][k]:.6g}" if "K" in ref else ""
         rows.append((f"K_{axis}", f"{result.K[k]:.6g}", f"{sig[m + k]:.2g}", refv))
-    if units != si:
+    if _same_unit(units, si):  # SI readings: K is the scale itself; show its error from 1 to the sigma's digits
         for k, axis in enumerate("xyz"):
             kv, ks = result.K[k], sig[m + k]
-            refv = f"{1.0 / ref['K'][k]:.2f}" if "K" in ref else ""
-            rows.append((f"1/K_{axis} [{units} per {si}]", f"{1.0 / kv:.2f}", f"{ks / kv**2:.2g}", refv))
+            refv = f"{ref['K'][k] - 1.0:+.{_digits(ks)}f}" if "K" in ref else ""
+            rows.append((f"K_{axis} - 1 (scale error)", f"{kv - 1.0:+.{_digits(ks)}f}", f"{ks:.2g}", refv))
+    else:
+        for k, axis in enumerate("xyz"):
+            kv, ks = result.K[k], sig[m + k]
+            inv_sigma = ks / kv**2
+            refv = f"{1.0 / ref['K'][k]:.{_digits(inv_sigma)}f}" if "K" in ref else ""
+            rows.append((f"1/K_{axis} [{units} per {si}]", f"{1.0 / kv:.{_digits(inv_sigma)}f}", f"{inv_sigma:.2g}", refv))
     for k, axis in enumerate("xyz"):
         refv = f"{ref['b'][k]:.6g}" if "b" in ref else ""
         rows.append((f"b_{axis}", f"{result.b[k]:.6g}", f"{sig[m + 3 + k]:.2g}", refv))
     return rows
+
+
+def _same_unit(a: str, b: str) -> bool:
+    """``m/s^2`` and ``m/s²``, ``rad/s`` and ``rad/s``: one unit however it is written."""
+    norm = lambda u: u.replace("^2", "²").replace("**2", "²").replace(" ", "")  # noqa: E731
+    return norm(a) == norm(b)
+
+
+def _digits(sigma: float) -> int:
+    """Decimals that show a value to its 1-sigma's second significant digit."""
+    if not np.isfinite(sigma) or sigma <= 0:
+        return 6
+    return int(np.clip(1 - np.floor(np.log10(sigma)), 0, 12))
 
 
 def parameter_rows(result, reference: dict | None) -> list[tuple[str, str, str, str]]:
