@@ -264,6 +264,7 @@ def magnetometer_yaml(result: mag_calibration.MagResult, align: mag_alignment.Al
         "residual_rms": result.residual_rms,
         "residual_rms_inliers": result.residual_rms_inliers,
         "residual_rms_initial": result.residual_rms_initial,
+        "residual_rms_initial_inliers": result.residual_rms_initial_inliers,
         "residual_rms_raw": result.residual_rms_raw,
         "noise_sigma": result.noise_sigma,
         "variance_factor": result.variance_factor,
@@ -338,8 +339,10 @@ def summary(ctx: Context) -> str:
     lines = _table("magnetometer", parameter_rows(result, ctx.reference), ref)
     units = result.field_units if result.field_units != "1" else "(normalised)"
     lines.append(f"{result.mode}; {len(result.rows)} samples ({result.outliers} beyond 5 sigma); coverage "
-                 f"{100 * result.coverage.share:.0f}%; norm residual RMS {result.residual_rms_inliers:.4g} {units} within "
-                 f"3 sigma (algebraic fit {result.residual_rms_initial:.4g}); raw units: {result.units}\n")
+                 f"{100 * result.coverage.share:.0f}%; norm residual RMS within 3 sigma {result.residual_rms_inliers:.4g} "
+                 f"{units} (the algebraic fit on the same samples {result.residual_rms_initial_inliers:.4g}), every "
+                 f"sample {result.residual_rms:.4g} (algebraic fit {result.residual_rms_initial:.4g}); raw units: "
+                 f"{result.units}\n")
     if align is not None:
         lines += _table("alignment", alignment_rows(align, ctx.reference), ref)
         lines.append(f"{len(align.poses.a)} static poses; dip spread {align.residual_rms_deg_before:.3f} deg with R = I, "

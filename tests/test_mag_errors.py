@@ -132,3 +132,20 @@ def test_nan_samples_dropped(tmp_path, hand):
     a, b = ctx.results["magnetometer"], full.results["magnetometer"]
     assert abs(a.residual_rms - b.residual_rms) < 0.1 * b.residual_rms  # the same fit, on two thirds of the data
     np.testing.assert_allclose(a.theta, b.theta, atol=0.02)
+
+
+def test_the_summary_compares_like_with_like(tmp_path, hand):
+    """Before and after over the same samples: the inliers' RMS beside the algebraic fit's on those
+    inliers (not on every sample, outliers included), and every sample's beside every sample's."""
+    from calibgraph.pipelines.magnetometer import summary
+    from calibgraph.runner import InputSpec, run
+
+    data = hand.copy()
+    data[::50, 1:] *= 1.5  # outliers: a disturbed reading every 50
+    ctx = run("magnetometer", [InputSpec.parse(f"mag={_table(tmp_path / 'm.txt', data)}")], tmp_path / "out",
+              ["report.plots=false"])
+    r = ctx.results["magnetometer"]
+    text = summary(ctx)
+    assert f"the algebraic fit on the same samples {r.residual_rms_initial_inliers:.4g}" in text
+    assert f"every sample {r.residual_rms:.4g} (algebraic fit {r.residual_rms_initial:.4g})" in text
+    assert r.residual_rms_initial_inliers < r.residual_rms_initial  # the outliers are out of both sides

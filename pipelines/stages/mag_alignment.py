@@ -399,6 +399,7 @@ def align(mag: MagResult, mag_stream: Stream, accel: Stream, *, cfg: Any, mag_cf
     joint = replace(mag, theta=phys, cov=phys_cov, model=model, state=theta[mask].copy(), mask=mask,
                     residual_rms=float(np.sqrt(np.mean(resid**2))),
                     residual_rms_inliers=float(np.sqrt(np.mean(resid[inl] ** 2))),
+                    residual_rms_initial_inliers=float(np.sqrt(np.mean(mag.initial_residuals[inl] ** 2))),
                     iterations=result.iterations, converged=result.converged,
                     estimation="joint with the dip-angle factor of the static poses (one graph)")
     log.info("alignment: %d poses (multiplier %g); dip %.3f ± %.3f deg; R_body_mag rpy %s deg; "

@@ -196,7 +196,9 @@ class MagResult(CalibratedTriad):
     field_units: str  # its unit ("1": normalised)
     residual_rms: float  # of the norm, in field units, over all samples
     residual_rms_inliers: float  # over the samples within 3 sigma
-    residual_rms_initial: float  # the algebraic ellipsoid fit's
+    residual_rms_initial: float  # the algebraic ellipsoid fit's, over every sample
+    residual_rms_initial_inliers: float  # the algebraic fit's over the same samples as residual_rms_inliers
+    initial_residuals: np.ndarray  # the algebraic fit's norm residual of each row
     residual_rms_raw: float  # the raw readings', uniformly scaled to the field norm
     noise_sigma: float  # field units per sample
     variance_factor: float
@@ -442,12 +444,14 @@ def calibrate(stream: Stream, *, field_norm: Any, cfg: Any, coverage_cfg: Any, s
         residual_rms=float(np.sqrt(np.mean(resid**2))),
         residual_rms_inliers=float(np.sqrt(np.mean(resid[inliers] ** 2))),
         residual_rms_initial=float(np.sqrt(np.mean(init_err**2))),
+        residual_rms_initial_inliers=float(np.sqrt(np.mean(init_err[inliers] ** 2))), initial_residuals=init_err,
         residual_rms_raw=float(np.sqrt(np.mean(before_raw**2))),
         noise_sigma=sigma, variance_factor=variance_factor,
         outliers=int(np.count_nonzero(np.abs(resid) > 5.0 * sigma)), coverage=cov_sphere, mode=mode,
         iterations=result.iterations, converged=result.converged, initial_theta=initial_theta,
         state=theta[mask].copy(), mask=mask, rows=rows, row_sigma=row_sigma, kernel=kernel, index=index, notes=notes,
     )
-    log.info("magnetometer: %s; norm rms %.3g (algebraic fit) -> %.3g %s within 3 sigma (%d beyond 5 sigma)", mode,
-             out.residual_rms_initial, out.residual_rms_inliers, norm_units if norm_units != "1" else "(normalised)", out.outliers)
+    log.info("magnetometer: %s; norm rms over the %d samples within 3 sigma %.3g (algebraic fit) -> %.3g %s (%d "
+             "beyond 5 sigma)", mode, int(inliers.sum()), out.residual_rms_initial_inliers, out.residual_rms_inliers,
+             norm_units if norm_units != "1" else "(normalised)", out.outliers)
     return out
