@@ -1,0 +1,55 @@
+"""Config paths of the IMU pipeline that no other test runs: each still gives the truth within
+the sigmas it reports (the simulated session's truth.yaml)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from calibgraph.runner import InputSpec, run
+
+SHORT = ["static.init_duration=10", "report.plots=false"]
+
+
+
+
+def _check(result, truth: dict, k: float = 4.0) -> None:
+    sig = result.sigma
+    m = result.model.m
+    for name, sl in (("K", slice(m, m + 3)), ("b", slice(m + 3, m + 6))):
+        est, s = np.asarray(getattr(result, name)), np.asarray(sig[sl])
+        assert np.all(np.abs(est - np.asarray(truth[name])) <= k * s), (name, est, s, truth[name])
+
+
+@pytest.mark.parametrize("sets", [
+    ["accelerometer.robust.kernel=huber"],
+    ["accelerometer.robust.kernel=tukey", "accelerometer.robust.k=4.685"],
+    ["gyroscope.bias=init_mean"],
+    ["joint.enabled=false"],
+], ids=["huber", "tukey", "gyro_bias_init_mean", "no_joint"])
+def test_option_still_meets_the_truth(short_session: Path, tmp_path, sets):
+    truth = yaml.safe_load((short_session / "truth.yaml").read_text())
+    ctx = run("imu_intrinsics", [InputSpec(short_session / "session.txt")], tmp_path / "out", SHORT + sets)
+    _check(ctx.results["accelerometer"], truth["accelerometer"])
+    gyro = ctx.results["gyroscope"]
+    if "gyroscope.bias=init_mean" in sets:  # held at the mean of the 10 s still start: its noise averaged
+        n = 10.0 * float(truth["rate_hz"])
+        assert np.allclose(gyro.b, truth["gyroscope"]["b"], atol=5 * float(truth["gyroscope"]["noise_sigma"]) / np.sqrt(n))
+        assert not gyro.mask[-3:].any() and np.all(gyro.sigma[-3:] == 0)  # held, not estimated
+        _check_K_only(gyro, truth["gyroscope"])
+    else:
+        assert gyro.mask[-3:].all() and np.all(gyro.sigma[-3:] > 0)
+        _check(gyro, truth["gyroscope"])
+    if "joint.enabled=false" in sets:
+        assert "joint" not in ctx.results and "sequential" not in ctx.results
+    else:
+        assert "joint" in ctx.results
+
+
+def _check_K_only(result, truth: dict, k: float = 4.0) -> None:
+    m = result.model.m
+    est, s = np.asarray(result.K), np.asarray(result.sigma[m:m + 3])
+    assert np.all(np.abs(est - np.asarray(truth["K"])) <= k * s), (est, s, truth["K"])
