@@ -225,3 +225,26 @@ def test_short_pose_is_named_in_a_warning(caplog):
     with caplog.at_level(logging.WARNING):
         _accel_only(sim, sa)
     assert any("shorter than static.min_duration" in r.message for r in caplog.records)
+
+
+def test_threaded_pair_integration_matches_one_pair_at_a_time():
+    """Many pairs over many steps are split over threads; each pair alone runs serially: the
+    residuals, Jacobians and rotations agree bit for bit (the split's offsets are right)."""
+    model = TriadModel("general")
+    rng = np.random.default_rng(5)
+    n, pairs = 60_000, 40
+    t = np.cumsum(rng.uniform(0.0009, 0.0011, n))
+    raw = rng.normal(scale=1.0, size=(n, 3))
+    theta = model.pack(rng.normal(scale=0.01, size=model.m), 1 + rng.normal(scale=0.02, size=3),
+                       rng.normal(scale=0.02, size=3))
+    edges = np.linspace(0, n - 1, pairs + 1).astype(np.int64)
+    begin, end = edges[:-1] + 5, edges[1:] - 5
+    u0, u1 = _unit(pairs), _unit(pairs)
+    r, jac, rot = _core.gyro_pair_residuals(t, raw, begin, end, u0, u1, theta, model.basis, True)
+    assert int(np.sum(end - begin)) >= 2 * 4000  # enough work for the threaded path
+    for p in range(pairs):
+        r1, j1, q1 = _core.gyro_pair_residuals(t, raw, begin[p:p + 1], end[p:p + 1], u0[p:p + 1], u1[p:p + 1], theta,
+                                               model.basis, True)
+        np.testing.assert_array_equal(r[p], r1[0])
+        np.testing.assert_array_equal(jac[p], j1[0])
+        np.testing.assert_array_equal(rot[p], q1[0])
