@@ -216,6 +216,8 @@ class CalibrationFileStage:
             gyro, gstream = ctx.results["gyroscope"], ctx.results["gyro_stream"]
             gyro_units = gstream.units if gstream.units != "as recorded" else gyro.prescale.units
             sensors["gyroscope"] = gyroscope_yaml(gyro, gyro_units)
+            if "joint" not in ctx.results and "accelerometer" in ctx.results:
+                sensors["gyroscope"]["sigma_note"] = SEQUENTIAL_GYRO_SIGMA
         if "joint" in ctx.results:
             joint = ctx.results["joint"]
             seq = ctx.results["sequential"]
@@ -227,10 +229,19 @@ class CalibrationFileStage:
                     "accelerometer": {k: v for k, v in accelerometer_yaml(seq["accelerometer"], units).items()
                                       if k in ("T", "K", "b", "sigma")},
                     "gyroscope": {k: v for k, v in gyroscope_yaml(seq["gyroscope"], gyro_units).items()
-                                  if k in ("T", "K", "b", "sigma")},
+                                  if k in ("T", "K", "b")},
+                    "gyroscope_sigma": "not given: " + SEQUENTIAL_GYRO_SIGMA,
                 }
         write_calibration(ctx, MODEL_TEXT, "body FRD (the accelerometer's axes), world NED",
                           {"static_intervals": len(result.intervals), **sensors})
+
+
+# The sequential gyroscope stage takes the accelerometer's calibration as exact (it gives the gravity
+# directions the turns are checked against): its covariance leaves that uncertainty out (over 20
+# simulated seeds the mean squared error in sigmas is 14.8 against the 12 parameters' 12).
+SEQUENTIAL_GYRO_SIGMA = ("the sequential gyroscope's sigma leaves out the accelerometer calibration's uncertainty (it "
+                         "is taken as exact for the gravity directions), so it is too small; joint.enabled: true gives "
+                         "both sensors' sigmas from one graph")
 
 
 class ReportStage:

@@ -53,3 +53,16 @@ def _check_K_only(result, truth: dict, k: float = 4.0) -> None:
     m = result.model.m
     est, s = np.asarray(result.K), np.asarray(result.sigma[m:m + 3])
     assert np.all(np.abs(est - np.asarray(truth["K"])) <= k * s), (est, s, truth["K"])
+
+
+def test_the_sequential_gyroscope_sigma_says_what_it_leaves_out(short_session: Path, tmp_path):
+    """Without the joint refinement the gyroscope's sigma comes from the sequential stage, which
+    takes the accelerometer's calibration as exact: calibration.yaml says so beside it."""
+    run("imu_intrinsics", [InputSpec(short_session / "session.txt")], tmp_path / "out", SHORT + ["joint.enabled=false"])
+    g = yaml.safe_load((tmp_path / "out" / "calibration.yaml").read_text())["gyroscope"]
+    assert "sigma" in g and "leaves out the accelerometer" in g["sigma_note"]
+    run("imu_intrinsics", [InputSpec(short_session / "session.txt")], tmp_path / "joint", SHORT)
+    doc = yaml.safe_load((tmp_path / "joint" / "calibration.yaml").read_text())
+    assert "sigma_note" not in doc["gyroscope"]
+    if "sequential" in doc:  # shown where it differs from the joint: its gyroscope sigma is not
+        assert "sigma" not in doc["sequential"]["gyroscope"] and "not given" in doc["sequential"]["gyroscope_sigma"]
