@@ -65,7 +65,7 @@ class Graph:
 
         result = levenberg_marquardt(self.graph, self.values if values is None else values,
                                      max_iterations=max_iterations, relative_tolerance=relative_tolerance,
-                                     ordering=None if ordering is None else _ordering(ordering),
+                                     ordering=None if ordering is None else gtsam_ordering(ordering),
                                      progress=progress if label else None)
         if label:
             log.info("  %s: %s after %d iterations, cost %.6g -> %.6g (%.1f s)", label,
@@ -73,18 +73,23 @@ class Graph:
                      result.final_error, time.perf_counter() - start)
         return result
 
-    def residuals(self, group: str, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
+    def residuals(self, group: str, values: gtsam.Values, width: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """A group's unwhitened errors, one row per factor, and the sigmas of each factor's noise
         model (inside its robust kernel, if any): ``raw / sigmas`` are the whitened errors before
-        any robust weight."""
+        any robust weight. ``width``: for batched factors (rows of ``width`` components each, any
+        number a factor), one row per batched row instead, the factors' rows one after another."""
         raw, sigmas = [], []
         for i in self.groups.get(group, ()):
             factor = self.graph.at(i)
             noise = factor.noiseModel()
             base = noise.noise() if isinstance(noise, gtsam.noiseModel.Robust) else noise
-            raw.append(factor.unwhitenedError(values))
-            sigmas.append(base.sigmas())
-        return (np.array(raw), np.array(sigmas)) if raw else (np.zeros((0, 0)), np.zeros((0, 0)))
+            raw.append(np.asarray(factor.unwhitenedError(values)))
+            sigmas.append(np.asarray(base.sigmas()))
+        if not raw:
+            return np.zeros((0, width or 0)), np.zeros((0, width or 0))
+        if width is None:
+            return np.array(raw), np.array(sigmas)
+        return np.concatenate(raw).reshape(-1, width), np.concatenate(sigmas).reshape(-1, width)
 
 
 def extra_factors(entries, bindings: dict, section: str) -> list[gtsam.NonlinearFactor]:
@@ -134,7 +139,7 @@ class Covariances:
         last = [k for k in last if k in size]
         try:
             if ordering is not None:
-                ordering = _ordering(ordering)
+                ordering = gtsam_ordering(ordering)
             elif last:
                 ordering = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(linear, gtsam.KeyVector(last))
             else:
@@ -185,7 +190,8 @@ class Covariances:
     def sigma(self, key: int) -> np.ndarray:
         return np.sqrt(np.clip(np.diag(self.of(key)), 0.0, None))
 
-def _ordering(keys: list[int]) -> gtsam.Ordering:
+def gtsam_ordering(keys: list[int]) -> gtsam.Ordering:
+    """A ``gtsam.Ordering`` of ``keys``, in that order."""
     order = gtsam.Ordering()
     for key in keys:
         order.push_back(key)

@@ -261,13 +261,18 @@ def prepare(dataset: Dataset, *, gravity: float, body_frame: str, calibration: I
     return data
 
 
+def scatter_sigma(x: np.ndarray) -> np.ndarray:
+    """White-noise sigma per sample and column from the sample-to-sample scatter,
+    ``1.4826 MAD(diff x) / sqrt 2`` (the difference of two samples has twice the variance)."""
+    d = np.diff(np.asarray(x, float), axis=0).reshape(len(x) - 1, -1)
+    return 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)
+
+
 def scatter_density(t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Noise density per axis from the sample-to-sample scatter: ``sigma = 1.4826 MAD(diff x) / sqrt 2``
-    per sample, ``density = sigma sqrt(dt)``. Over a flight it holds white noise and the vibration
-    and aliasing the preintegration cannot follow, which is what its noise model must carry."""
-    d = np.diff(x, axis=0)
-    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
-    return 1.4826 * mad / np.sqrt(2.0) * np.sqrt(float(np.median(np.diff(t))))
+    """Noise density per axis from the sample-to-sample scatter: :func:`scatter_sigma` per sample,
+    ``density = sigma sqrt(dt)``. Over a flight it holds white noise and the vibration and aliasing
+    the preintegration cannot follow, which is what its noise model must carry."""
+    return scatter_sigma(x) * np.sqrt(float(np.median(np.diff(t))))
 
 
 def noise_densities(data: FlightData, accel: float | str, gyro: float | str) -> tuple[np.ndarray, np.ndarray]:

@@ -45,10 +45,10 @@ from calibgraph.factors.range_finder import RangeFinderFactor
 from calibgraph.factors.gps_position import GpsPositionFactor, Slot, measurement_data
 from calibgraph.factors.gps_velocity import GpsVelocityFactor
 from calibgraph.errors import ObservabilityError
-from calibgraph.graph import Covariances, Graph
+from calibgraph.graph import Covariances, Graph, gtsam_ordering
 from calibgraph.pipelines.stages.flight_data import FlightData, interval_mean
 from calibgraph.pipelines.stages.flight_init import Start
-from calibgraph.pipelines.stages.flight_sensors import Aiding, Batches
+from calibgraph.pipelines.stages.flight_sensors import Aiding, by_keyframe, nearest_keyframe
 from calibgraph.solver import SolveResult
 
 log = logging.getLogger("calibgraph")
@@ -380,7 +380,7 @@ class FlightGraphBuilder:
             b = aid.baro
             self._chain(graph, BARO_BIAS, self._starts["baro"], cfg.baro.bias.prior_sigma_m, cfg.baro.bias.random_walk,
                         values, "baro_bias_walk")
-            for k, rows in zip(*_batches(b.t, kt)):
+            for k, rows in by_keyframe(b.t, kt):
                 self.sample_t["baro"].append(b.t[rows])
                 noise = _robust(gtsam.noiseModel.Isotropic.Sigma(len(rows), b.sigma), cfg.baro.robust)
                 graph.add("baro", BarometerFactor(
@@ -397,7 +397,7 @@ class FlightGraphBuilder:
                 ground = lambda k: slots["range.ground"][seg[k]]  # noqa: E731
         if aid.range is not None:
             r = aid.range
-            for k, rows in zip(*_batches(r.t, kt)):
+            for k, rows in by_keyframe(r.t, kt):
                 self.sample_t["range"].append(r.t[rows])
                 noise = _robust(gtsam.noiseModel.Isotropic.Sigma(len(rows), cfg.range.sigma_m), cfg.range.robust)
                 graph.add("range", RangeFinderFactor(
@@ -406,7 +406,7 @@ class FlightGraphBuilder:
                     self.f_k[k], g, noise).gtsam_factor())
         if aid.laser is not None:
             sc, lcfg = aid.laser, cfg.laser
-            ks = _nearest(sc.t, kt)
+            ks = nearest_keyframe(sc.t, kt)
             boresight = sc.R_s @ np.array([1.0, 0.0, 0.0])
             for i, k in enumerate(ks):
                 self.sample_t["laser"].append(np.full(len(sc.angles[i]) if lcfg.model == "beams" else 1, sc.t[i]))
@@ -425,7 +425,7 @@ class FlightGraphBuilder:
         if aid.mag is not None:
             m, mcfg = aid.mag, cfg.mag
             self._chain(graph, MAG_BIAS, np.zeros(3), mcfg.bias.prior_sigma, mcfg.bias.random_walk, values, "mag_bias_walk")
-            for k, rows in zip(*_batches(m.t, kt)):
+            for k, rows in by_keyframe(m.t, kt):
                 self.sample_t["mag"].append(m.t[rows])
                 noise = _robust(gtsam.noiseModel.Isotropic.Sigma(3 * len(rows), m.sigma), mcfg.robust)
                 motor = {} if m.current is None else {"motor": slots["mag.motor"][seg[k]], "current": m.current[rows]}
@@ -460,11 +460,11 @@ def aiding_constants(aid: Aiding, cfg) -> dict[str, Constant]:
         out["range.ground"] = Constant("range.ground", "z", np.zeros(1), np.array([cfg.range.ground.prior_sigma_m]),
                                        True)
     if aid.mag is not None:
-        mcfg = aid_cfg = cfg.mag
+        mcfg = cfg.mag
         scale = np.linalg.norm(aid.mag.field_prior)
         sig = mcfg.field.prior_sigma if aid.mag.field_source.startswith("WMM") else scale
         out["mag.field"] = Constant("mag.field", "F", aid.mag.field_prior.copy(), np.full(3, sig), True)
-        rcfg = aid_cfg.rotation
+        rcfg = mcfg.rotation
         out["mag.rotation"] = Constant("mag.rotation", "J", aid.mag.R_bm.copy(),
                                        np.full(3, np.radians(rcfg.prior_sigma_deg)), rcfg.estimate,
                                        np.radians(rcfg.max_sigma_deg))
@@ -473,16 +473,6 @@ def aiding_constants(aid: Aiding, cfg) -> dict[str, Constant]:
             out["mag.motor"] = Constant("mag.motor", "c", np.zeros(3), np.full(3, mcfg.motor.prior_sigma),
                                         mcfg.motor.estimate, mcfg.motor.max_sigma)
     return out
-
-
-def _nearest(t: np.ndarray, kt: np.ndarray) -> np.ndarray:
-    k = np.clip(np.searchsorted(kt, t), 1, len(kt) - 1)
-    return np.where(np.abs(kt[k - 1] - t) <= np.abs(kt[k] - t), k - 1, k)
-
-
-def _batches(t: np.ndarray, kt: np.ndarray):
-    b = Batches.of(t, kt)
-    return [int(k) for k in b.keyframe], b.rows
 
 
 def chronological(graph: Graph, fix_keyframe: np.ndarray, segment: np.ndarray, chains: list[str] = (),
@@ -539,26 +529,19 @@ def constant_sigmas(result: SolveResult, ordering: list[int], keys: list[int]) -
     chronological order eliminates last) from a multifrontal QR elimination of the final
     linearisation: their marginals come from the root cliques, without the full covariance
     recovery."""
-    order = _order(ordering)
+    order = gtsam_ordering(ordering)
+    failure = "a marginal covariance is not finite"
     for qr in (False, True):  # GTSAM's default (Cholesky where it can): 3x faster; QR where it fails
         try:
             tree = (result.linearized.eliminateMultifrontal(order, gtsam.EliminateQR) if qr else
                     result.linearized.eliminateMultifrontal(order))
             out = {k: np.sqrt(np.clip(np.diag(tree.marginalCovariance(k)), 0.0, None)) for k in keys}
         except RuntimeError as exc:
-            error = exc
+            failure = " ".join(str(exc).split())[:200]
             continue
         if all(np.all(np.isfinite(v)) for v in out.values()):
             return out
-    raise ObservabilityError(f"the flight graph is not determined by the data ({' '.join(str(error).split())[:200]})"
-                             if "error" in locals() else "the flight graph is not determined by the data") from None
-
-
-def _order(keys: list[int]) -> gtsam.Ordering:
-    order = gtsam.Ordering()
-    for key in keys:
-        order.push_back(key)
-    return order
+    raise ObservabilityError(f"the flight graph is not determined by the data ({failure})")
 
 
 def hold(graph: Graph, values: gtsam.Values, keys: list[int], prior, axes, sigma: np.ndarray) -> None:

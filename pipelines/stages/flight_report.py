@@ -299,11 +299,10 @@ def height_series(sol, st) -> list[dict]:
         return []
     out = []
     if aid.baro is not None and "baro_bias" in st.extra:
-        tb = aid.baro.t - _sensor_offset(sol, "baro")
+        tb, hb = flight_results.baro_height(sol, st)
         res = flight_results.batch_residuals(sol, "baro")
         out.append({
-            "name": "baro", "label": "barometer (its bias removed)", "t": tb,
-            "h": aid.baro.height - np.interp(tb, st.t, st.extra["baro_bias"]),
+            "name": "baro", "label": "barometer (its bias removed)", "t": tb, "h": hb,
             "estimate": -st.p[:, 2], "estimate_sigma": st.sigma[:, 2],
             "estimate_label": "estimated height (−p_z)", "ylabel": "height above\nthe origin [m]",
             "res": res, "res_offset": _sensor_offset(sol, "baro"),
@@ -506,22 +505,6 @@ def plot_mag_residuals(path: Path, st, res: dict, offset: float, units: str) -> 
     _legend_right(ax)
     fig.subplots_adjust(left=0.07, right=0.76, top=0.95, bottom=0.07)
     _save(fig, path)
-
-
-def agreement_points(sol, st, group: str):
-    """The barometer (its bias removed) and a range sensor's height above the ground at the range
-    sensor's times, as ``flight_results.range_vs_baro`` fits them: (h_range, h_baro)."""
-    aid = _aiding(sol)
-    if aid is None or aid.baro is None or "baro_bias" not in st.extra:
-        return None
-    rh = flight_results._range_height(sol, st, group)
-    if rh is None:
-        return None
-    tb = aid.baro.t - _sensor_offset(sol, "baro")
-    hb = aid.baro.height - np.interp(tb, st.t, st.extra["baro_bias"])
-    t, h = rh
-    inside = (t >= tb[0]) & (t <= tb[-1])
-    return h[inside], np.interp(t[inside], tb, hb)
 
 
 def plot_agreement(path: Path, points: dict, fits: dict) -> None:
@@ -794,7 +777,7 @@ def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict) -> li
         points = {}
         for group in ("range", "laser"):
             if f"{group}_vs_baro" in (f.get("height_agreement") or {}):
-                p = agreement_points(sol, st, group)
+                p = flight_results.baro_vs_range(sol, st, group)
                 if p is not None and len(p[0]):
                     points[group] = p
         if points:

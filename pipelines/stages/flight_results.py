@@ -280,16 +280,9 @@ def batch_residuals(sol: FlightSolution, group: str, width: int = 1) -> dict:
     sample times, in the order the factors hold them."""
     key = f"{group}/samples"
     if key not in sol.residuals:
-        raw, sig = [], []
-        for i in sol.graph.groups.get(group, ()):
-            f = sol.graph.graph.at(i)
-            noise = f.noiseModel()
-            base = noise.noise() if isinstance(noise, gtsam.noiseModel.Robust) else noise
-            raw.append(np.asarray(f.unwhitenedError(sol.result.values)).reshape(-1, width))
-            sig.append(np.asarray(base.sigmas()).reshape(-1, width))
+        raw, sig = sol.graph.residuals(group, sol.result.values, width)
         t = sol.builder.sample_t.get(group, [])
-        sol.residuals[key] = ({"raw": np.vstack(raw), "sigma": np.vstack(sig), "t": np.concatenate(t)} if raw
-                              else {})
+        sol.residuals[key] = {"raw": raw, "sigma": sig, "t": np.concatenate(t)} if len(raw) else {}
     return sol.residuals[key]
 
 
@@ -447,43 +440,54 @@ def _range_height(sol: FlightSolution, st, group: str):
     return t - offset, d * np.einsum("ij,ij->i", Rz, u) + Rz @ lever
 
 
-def range_vs_baro(sol: FlightSolution, st) -> dict | None:
-    """The barometer (its bias removed) against the range finder's height above the ground: the
-    fitted line ``h_baro = a h_range + c`` and its residual."""
+def baro_height(sol: FlightSolution, st) -> tuple[np.ndarray, np.ndarray]:
+    """The barometer's heights at their true times (stamp minus its time offset), its estimated
+    bias removed: what the graph takes as ``-p_z``."""
     aid = sol.builder.aid
-    if aid.baro is None:
+    tb = aid.baro.t - constant(sol, "baro.time_offset")[0][0]
+    return tb, aid.baro.height - np.interp(tb, st.t, chain(sol, BARO_BIAS, with_sigma=False)[0][:, 0])
+
+
+def baro_vs_range(sol: FlightSolution, st, group: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(h_range, h_baro)`` at a range sensor's times within the barometer's span, over the samples
+    the graph took as the ground (within 3 sigma: not a box under the vehicle, not an outlier; a
+    laser scan by its typical beam), or None without a barometer or that sensor."""
+    if sol.builder.aid.baro is None:
         return None
+    rh = _range_height(sol, st, group)
+    if rh is None:
+        return None
+    tb, hb = baro_height(sol, st)
+    t, h = rh
+    res = batch_residuals(sol, group)
+    ratio = np.abs(res["raw"][:, 0] / res["sigma"][:, 0])
+    if group == "laser":
+        stamps, which = np.unique(res["t"], return_inverse=True)
+        order = np.argsort(which, kind="stable")
+        groups = np.split(ratio[order], np.flatnonzero(np.diff(which[order])) + 1)
+        good = stamps[np.array([np.median(g) for g in groups]) < 3.0]
+    else:
+        good = res["t"][ratio < 3.0]
+    ground = np.isin(t + constant(sol, f"{group}.time_offset")[0][0], good)
+    inside = (t >= tb[0]) & (t <= tb[-1]) & ground
+    return h[inside], np.interp(t[inside], tb, hb)
+
+
+def range_vs_baro(sol: FlightSolution, st) -> dict | None:
+    """The barometer (its bias removed) against each range sensor's height above the ground: the
+    fitted line ``h_baro = a h_range + c`` and its residual."""
     out = {}
-    bias = chain(sol, BARO_BIAS)
-    offset = constant(sol, "baro.time_offset")[0][0]
-    tb = aid.baro.t - offset
-    hb = aid.baro.height - np.interp(tb, st.t, bias[0][:, 0])
     for group in ("range", "laser"):
-        rh = _range_height(sol, st, group)
-        if rh is None:
+        points = baro_vs_range(sol, st, group)
+        if points is None or len(points[0]) < 10:
             continue
-        t, h = rh
-        # the samples the graph took as the ground (not a box under the vehicle, not an outlier)
-        res = batch_residuals(sol, group)
-        ratio = np.abs(res["raw"][:, 0] / res["sigma"][:, 0])
-        if group == "laser":  # a scan is on the ground when its typical beam is
-            stamps, which = np.unique(res["t"], return_inverse=True)
-            order = np.argsort(which, kind="stable")
-            groups = np.split(ratio[order], np.flatnonzero(np.diff(which[order])) + 1)
-            good = stamps[np.array([np.median(g) for g in groups]) < 3.0]
-        else:
-            good = res["t"][ratio < 3.0]
-        ground = np.isin(t + constant(sol, f"{group}.time_offset")[0][0], good)
-        inside = (t >= tb[0]) & (t <= tb[-1]) & ground
-        if inside.sum() < 10:
-            continue
-        x, y = h[inside], np.interp(t[inside], tb, hb)
+        x, y = points
         A = np.column_stack([x, np.ones_like(x)])
         coef, *_ = np.linalg.lstsq(A, y, rcond=None)
         resid = y - A @ coef
         out[f"{group}_vs_baro"] = {
             "slope": float(coef[0]), "offset_m": float(coef[1]), "residual_rms_m": float(_rms(resid)),
-            "samples": int(inside.sum()),
+            "samples": int(len(x)),
             "relation": f"barometer height (bias removed) = slope * {group} height above the ground + offset_m, "
                         "over the samples that fit the ground plane (within 3 sigma)",
         }

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +35,7 @@ import yaml
 
 from calibgraph.dataset import Dataset, Stream
 from calibgraph.errors import InputError
-from calibgraph.pipelines.stages.flight_data import FLU_TO_FRD, FlightData
+from calibgraph.pipelines.stages.flight_data import FLU_TO_FRD, FlightData, scatter_sigma
 from calibgraph.rotation import rpy_to_matrix
 
 log = logging.getLogger("calibgraph")
@@ -48,20 +49,18 @@ def isa_height(pressure: np.ndarray, reference_pa: float, gravity: float, t_ref_
     return (t_ref_k / ISA_L) * (1.0 - (np.asarray(pressure, float) / reference_pa) ** (ISA_R * ISA_L / (gravity * ISA_M)))
 
 
-@dataclass
-class Batches:
-    """Samples grouped by keyframe: ``keyframe[i]`` the index, ``rows[i]`` the sample indices."""
+def nearest_keyframe(t: np.ndarray, keyframes: np.ndarray) -> np.ndarray:
+    """The index of the keyframe nearest each time ``t`` (the earlier one on a tie)."""
+    k = np.clip(np.searchsorted(keyframes, t), 1, len(keyframes) - 1)
+    return np.where(np.abs(keyframes[k - 1] - t) <= np.abs(keyframes[k] - t), k - 1, k)
 
-    keyframe: np.ndarray
-    rows: list[np.ndarray]
 
-    @classmethod
-    def of(cls, t: np.ndarray, keyframes: np.ndarray) -> "Batches":
-        k = np.clip(np.searchsorted(keyframes, t), 1, len(keyframes) - 1)
-        k = np.where(np.abs(keyframes[k - 1] - t) <= np.abs(keyframes[k] - t), k - 1, k)
-        order = np.argsort(k, kind="stable")
-        ks, starts = np.unique(k[order], return_index=True)
-        return cls(ks, np.split(order, starts[1:]))
+def by_keyframe(t: np.ndarray, keyframes: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """Samples grouped by their nearest keyframe: ``(keyframe index, sample indices)`` pairs."""
+    k = nearest_keyframe(t, keyframes)
+    order = np.argsort(k, kind="stable")
+    ks, starts = np.unique(k[order], return_index=True)
+    return [(int(j), rows) for j, rows in zip(ks, np.split(order, starts[1:]))]
 
 
 @dataclass
@@ -141,12 +140,6 @@ def _span(t: np.ndarray, data: FlightData) -> np.ndarray:
     return (t >= data.t[0]) & (t <= data.t[-1])
 
 
-def scatter_sigma(x: np.ndarray) -> float:
-    """Per-sample white-noise sigma from the sample-to-sample scatter: 1.4826 MAD(diff x) / sqrt 2."""
-    d = np.diff(np.asarray(x, float), axis=0).reshape(len(x) - 1, -1)
-    return float(np.median(1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)))
-
-
 def rolling_median(x: np.ndarray, half: int) -> np.ndarray:
     pad = np.pad(x, half, mode="edge")
     return np.median(np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1), axis=1)
@@ -192,7 +185,7 @@ def prepare_baro(dataset: Dataset, data: FlightData, still, cfg, aid: Aiding) ->
     spike = np.abs(h - med) > cfg.spike_m
     aid.dropped["baro_spikes"] = int(spike.sum())
     t, h = t[~spike], h[~spike]
-    sigma = max(scatter_sigma(h), 0.01) if cfg.sigma_m == "auto" else float(cfg.sigma_m)
+    sigma = max(float(np.median(scatter_sigma(h))), 0.01) if cfg.sigma_m == "auto" else float(cfg.sigma_m)
     if cfg.sigma_m == "auto":
         aid.notes.append(f"barometer sigma {sigma:.3f} m from the readings' scatter (baro.sigma_m: auto)")
     aid.baro = BaroData(t, h, sigma, p_ref, t_ref, _label(s))
@@ -213,8 +206,6 @@ def _boresight(rpy_deg, what: str, axis=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np
 def _sideways(s: Stream) -> str | None:
     """The orientation a PX4 / MAVLink distance sensor reports when it is not downward (25)."""
     text = f"{s.source} {s.conversion}"
-    import re
-
     m = re.search(r"orientation[ =:]*(\d+)", text)
     if m and int(m.group(1)) != 25:
         return m.group(1)
@@ -367,7 +358,7 @@ def prepare_mag(dataset: Dataset, data: FlightData, cfg, prior: Path | None, aid
     elif s.units == "counts":
         raise InputError(s.path, "the magnetometer is in raw counts",
                          hint="pass its bench calibration with --prior mag=DIR/calibration.yaml, or mag.use: false")
-    sigma = max(scatter_sigma(m), 1e-4) if cfg.sigma == "auto" else float(cfg.sigma)
+    sigma = max(float(np.median(scatter_sigma(m))), 1e-4) if cfg.sigma == "auto" else float(cfg.sigma)  # axes' median
     norm = float(np.median(np.linalg.norm(m, axis=1)))
     o = data.origin
     if cfg.field.source == "wmm":
