@@ -14,13 +14,12 @@ from calibgraph.runner import InputSpec, run
 SHORT = ["static.init_duration=10", "report.plots=false"]
 
 
-
-
-def _check(result, truth: dict, k: float = 4.0) -> None:
-    sig = result.sigma
+def _check(result, truth: dict, names=("K", "b"), k: float = 4.0) -> None:
+    """Each of ``names`` within ``k`` of its reported sigma of the truth."""
     m = result.model.m
-    for name, sl in (("K", slice(m, m + 3)), ("b", slice(m + 3, m + 6))):
-        est, s = np.asarray(getattr(result, name)), np.asarray(sig[sl])
+    for name in names:
+        sl = slice(m, m + 3) if name == "K" else slice(m + 3, m + 6)
+        est, s = np.asarray(getattr(result, name)), np.asarray(result.sigma[sl])
         assert np.all(np.abs(est - np.asarray(truth[name])) <= k * s), (name, est, s, truth[name])
 
 
@@ -39,7 +38,7 @@ def test_option_still_meets_the_truth(short_session: Path, tmp_path, sets):
         n = 10.0 * float(truth["rate_hz"])
         assert np.allclose(gyro.b, truth["gyroscope"]["b"], atol=5 * float(truth["gyroscope"]["noise_sigma"]) / np.sqrt(n))
         assert not gyro.mask[-3:].any() and np.all(gyro.sigma[-3:] == 0)  # held, not estimated
-        _check_K_only(gyro, truth["gyroscope"])
+        _check(gyro, truth["gyroscope"], names=("K",))
     else:
         assert gyro.mask[-3:].all() and np.all(gyro.sigma[-3:] > 0)
         _check(gyro, truth["gyroscope"])
@@ -47,12 +46,6 @@ def test_option_still_meets_the_truth(short_session: Path, tmp_path, sets):
         assert "joint" not in ctx.results and "sequential" not in ctx.results
     else:
         assert "joint" in ctx.results
-
-
-def _check_K_only(result, truth: dict, k: float = 4.0) -> None:
-    m = result.model.m
-    est, s = np.asarray(result.K), np.asarray(result.sigma[m:m + 3])
-    assert np.all(np.abs(est - np.asarray(truth["K"])) <= k * s), (est, s, truth["K"])
 
 
 def test_the_sequential_gyroscope_sigma_says_what_it_leaves_out(short_session: Path, tmp_path):
