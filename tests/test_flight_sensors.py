@@ -161,3 +161,15 @@ def test_magnetometer_bench_calibration_from_the_magnetometer_pipeline(tmp_path)
                                tmp_path / "cal" / "calibration.yaml", aid)
     np.testing.assert_allclose(aid.mag.m, true, atol=1e-9)
     assert aid.mag.units.startswith("1") and np.linalg.norm(aid.mag.field_prior) == pytest.approx(1.0)
+
+
+def test_a_required_sensor_missing_names_its_config_key():
+    """laser.use: true on a log without scans: the message names laser.use (the config key), not the
+    stream's sensor name."""
+    t = np.arange(0.0, 60.0, 0.05)
+    ds = _ds(Stream("range", 0, t, np.full((len(t), 1), 5.0), "m", "r", PATH))
+    with pytest.raises(InputError, match=r"laser.use is true but the log has no scan stream; set laser.use: auto"):
+        flight_sensors.prepare_laser(ds, _data(), _cfg("laser.use=True").laser, flight_sensors.Aiding())
+    with pytest.raises(InputError, match=r"mag.motor.estimate is true .* no current stream"):
+        flight_sensors.prepare_mag(_ds(Stream("mag", 0, t, np.tile([0.2, 0.0, 0.4], (len(t), 1)), "gauss", "m", PATH)),
+                                   _data(), _cfg("mag.motor.estimate=True").mag, None, flight_sensors.Aiding())

@@ -119,15 +119,18 @@ class Aiding:
     notes: list[str] = field(default_factory=list)
 
 
-def _stream(dataset: Dataset, sensor: str, use) -> Stream | None:
+def _stream(dataset: Dataset, sensor: str, use, key: str | None = None) -> Stream | None:
+    """The best stream of ``sensor``, None where there is none (or ``use`` is false); the config
+    key ``key`` (default ``SENSOR.use``) true and no stream is an error naming that key."""
     if use is False:
         return None
     found = [s for s in dataset.streams if s.sensor == sensor and s.count]
     if not found:
         if use is True:
+            key = key or f"{sensor}.use"
             files = ", ".join(str(f.path) for f in dataset.inputs) or "the input"
-            raise InputError(files, f"{sensor}.use is true but the log has no {sensor} stream",
-                             hint=f"set {sensor}.use: auto")
+            raise InputError(files, f"{key} is true but the log has no {sensor} stream",
+                             hint=f"set {key}: auto")
         return None
     return dataset.best(sensor)[0]
 
@@ -237,7 +240,7 @@ def prepare_range(dataset: Dataset, data: FlightData, cfg, aid: Aiding) -> None:
 
 
 def prepare_laser(dataset: Dataset, data: FlightData, cfg, aid: Aiding) -> None:
-    s = _stream(dataset, "scan", cfg.use)
+    s = _stream(dataset, "scan", cfg.use, "laser.use")
     if s is None:
         return
     R_s, _ = _boresight(cfg.rpy_deg, "laser", axis=(1.0, 0.0, 0.0))
@@ -377,7 +380,7 @@ def prepare_mag(dataset: Dataset, data: FlightData, cfg, prior: Path | None, aid
         f, field_source = np.array([norm, 0.0, 0.0]), "estimated (no model)"
     aid.mag = MagData(t, m, sigma, units, f, field_source, R_bm, source, _label(s))
     if cfg.motor.estimate is not False:
-        cur = _stream(dataset, "current", cfg.motor.estimate)
+        cur = _stream(dataset, "current", cfg.motor.estimate, "mag.motor.estimate")
         if cur is not None:
             ok = np.isfinite(cur.t) & np.isfinite(cur.values[:, 0])
             if ok.sum() >= 10:
