@@ -261,10 +261,10 @@ def test_valid_session_writes_results(tmp_path: Path, short_session: Path, run_c
     assert "Traceback" not in proc.stderr and "error" not in proc.stderr.lower(), proc.stderr
     out = tmp_path / OUT
     assert (out / "calibration.yaml").is_file() and (out / "report.html").is_file()
-    pngs = sorted(p.name for p in out.glob("*.png"))
-    assert pngs, sorted(p.name for p in out.iterdir())
+    plots = sorted(out.glob("*.svg"))
+    assert plots, sorted(p.name for p in out.iterdir())
     html = (out / "report.html").read_text()
-    assert all(name in html for name in pngs), "report.html does not show every plot"
+    assert all(p.read_text() in html for p in plots), "report.html does not show every plot"
     result = yaml.safe_load((out / "calibration.yaml").read_text())
     truth = yaml.safe_load((short_session / "truth.yaml").read_text())
     for name in ("K", "b"):  # within 4 of the sigmas the run reports (not a fixed tolerance)

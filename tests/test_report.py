@@ -1,9 +1,11 @@
 """The report's plots: decimation that keeps what the pixels show, units on every axis, one scale
-for before and after, whole-number ticks for counts, the poses' faces; every listed PNG written."""
+for before and after, whole-number ticks for counts, legends off the data, the poses' faces; every
+listed SVG written, well-formed and inline in report.html."""
 
 from __future__ import annotations
 
 import re
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,7 @@ from calibgraph.dataset import Stream
 from calibgraph.pipelines.imu_intrinsics import ImuIntrinsicsConfig
 from calibgraph.pipelines.stages import accel_calibration, gyro_calibration, mag_report, report
 from calibgraph.readers import TableOptions, read_input
+from calibgraph.svgplot import envelope, thin_points
 from helpers import XSENS_ACC, XSENS_GRAVITY, XSENS_GYRO
 
 UNIT = re.compile(r"\[[^\]]+\]\s*$")  # a label ends in its unit: "time [s]", "static poses [count]"
@@ -31,7 +34,7 @@ def test_envelope_keeps_each_pixel_columns_min_and_max(seed):
     spikes = rng.choice(n, 7, replace=False)
     y[spikes] += rng.choice([-1, 1], 7) * 1e3  # one-sample spikes must stay visible
     columns = int(rng.integers(300, 1500))
-    tt, yy = report.envelope(t, y, columns)
+    tt, yy = envelope(t, y, columns)
     assert len(tt) <= 2 * columns + 2 < n and np.all(np.diff(tt) > 0)
     assert tt[0] == t[0] and tt[-1] == t[-1]  # the line spans the series
     full, cut = _columns(t, columns, t[[0, -1]]), _columns(tt, columns, t[[0, -1]])
@@ -50,16 +53,16 @@ def _per_column(ufunc, col, values, columns):
 def test_envelope_leaves_short_series_and_drops_nan():
     t = np.arange(100.0)
     y = np.sin(t)
-    assert np.array_equal(report.envelope(t, y, 80)[1], y)
+    assert np.array_equal(envelope(t, y, 80)[1], y)
     y[5] = np.nan
-    tt, yy = report.envelope(t, y, 10)
+    tt, yy = envelope(t, y, 10)
     assert np.all(np.isfinite(yy)) and 5.0 not in tt
 
 
 def test_thin_points_keeps_one_point_per_occupied_cell():
     rng = np.random.default_rng(3)
     x, y = rng.normal(size=50_000), rng.normal(size=50_000)
-    pick = report.thin_points(x, y, 200, 100)
+    pick = thin_points(x, y, 200, 100)
     assert len(pick) < len(x) and np.all(np.diff(pick) > 0)
     cell = lambda xs, ys: set(zip(_cells(xs, x, 200), _cells(ys, y, 100)))  # noqa: E731
     assert cell(x[pick], y[pick]) == cell(x, y) and len(pick) == len(cell(x, y))
@@ -81,32 +84,39 @@ def xsens():
     return acc, gyr, a, g
 
 
-def _labelled_axes(fig):
-    """Every 2-D axes of the figure that draws data, with its x and y labels."""
-    axes = [ax for ax in fig.axes if ax.name != "3d"]
-    assert axes
-    return axes
+def _all_axes(fig):
+    """Every axes of the figure, the right-hand twins included."""
+    assert fig.axes
+    return [a for ax in fig.axes for a in ([ax, ax.right] if ax.right is not None else [ax])]
 
 
 def _assert_units(fig):
-    for ax in _labelled_axes(fig):
-        for label in (ax.get_xlabel(), ax.get_ylabel()):
-            shared = not label and (ax.get_shared_x_axes().get_siblings(ax) != [ax])
-            if label or not shared:
-                assert UNIT.search(label), f"{ax.get_title()!r}: axis label {label!r} has no unit"
-    for ax in fig.axes:
-        if ax.name == "3d":
-            for label in (ax.get_xlabel(), ax.get_ylabel(), ax.get_zlabel()):
-                assert UNIT.search(label), label
+    """Every axis label ends in a unit; only an x axis drawn without tick labels, above another
+    sharing its scale, may go without one. A twin's x is its host's."""
+    for ax in _all_axes(fig):
+        labels = [ax.ylabel] if ax.is_twin else [ax.xlabel, ax.ylabel]
+        for label in labels:
+            unlabelled_shared = label == ax.xlabel and not label and ax.x.shared and not ax.show_xticks
+            if not unlabelled_shared:
+                assert UNIT.search(label), f"{ax.title!r}: axis label {label!r} has no unit"
+
+
+def _overlaps(a, b):
+    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
 
 
 def _legends_beside(fig):
-    """A legend is off the data: anchored outside its axes (right of it)."""
+    """A legend is off the data: right of its axes, clear of every axes' box, inside the figure."""
+    legends = 0
     for ax in fig.axes:
-        legend = ax.get_legend()
-        if legend is not None:
-            anchor = legend.get_bbox_to_anchor().transformed(ax.transAxes.inverted())
-            assert anchor.x0 >= 1.0, (ax.get_title(), anchor)
+        if not ax.legend:
+            continue
+        legends += 1
+        box = ax.legend_box()
+        assert ax.legend_entries() and box[0] >= ax.box[0] + ax.box[2], (ax.title, box)
+        assert box[0] + box[2] <= fig.width and box[1] + box[3] <= fig.height, (ax.title, box, fig.width)
+        assert not any(_overlaps(box, other.box) for other in fig.axes), (ax.title, box)
+    return legends
 
 
 def test_imu_figures_have_units_one_scale_integer_counts_and_faces(xsens):
@@ -120,23 +130,31 @@ def test_imu_figures_have_units_one_scale_integer_counts_and_faces(xsens):
         "attitude": report.figure_attitude(gyr, acc, a, g),
     }
     for name, fig in figures.items():
-        fig.canvas.draw_idle()
         _assert_units(fig)
-        _legends_beside(fig)
+        assert _legends_beside(fig), name  # every IMU figure has a legend
     before, after = figures["norm"].axes[:2]
-    assert before.get_ylim() == after.get_ylim()  # before and after on one scale
-    assert f"{a.residual_rms_before:.4g}" in before.get_title() and f"{a.residual_rms:.4g}" in after.get_title()
-    counts = figures["sweep"].axes[1]  # the static intervals' axis
-    assert "[count]" in counts.get_ylabel()
-    ticks = counts.yaxis.get_major_locator().tick_values(37.6, 42.4)
-    assert np.allclose(ticks, np.round(ticks))
+    assert before.ylim == after.ylim  # before and after on one scale
+    assert max(np.max(np.abs(s.y)) for s in before.series if s.kind == "dots") <= before.ylim[1]
+    assert f"{a.residual_rms_before:.4g}" in before.title and f"{a.residual_rms:.4g}" in after.title
+    pairs = figures["pairs"].axes[0]
+    bars = [s for s in pairs.series if s.kind == "bars"]
+    assert pairs.y.log and len(bars) == 2 and pairs.ylim[0] <= min(np.min(b.y) for b in bars)  # one log axis
+    counts = figures["sweep"].axes[0].right  # the static intervals' axis
+    assert "[count]" in counts.ylabel
+    for lo, hi in ((37.6, 42.4), (39.8, 40.3), (0.0, 3.0)):
+        ticks = counts.y.tick_values(lo, hi)
+        assert len(ticks) and np.allclose(ticks, np.round(ticks)), (lo, hi, ticks)
     faces = figures["faces"].axes[0]
-    heights = [p.get_height() for p in faces.patches]
+    (heights,) = [s.y for s in faces.series if s.kind == "bars"]
     expect = np.bincount(report.pose_faces(a.intervals.means(a.apply(acc.values))), minlength=6)
-    assert heights == expect.tolist() and sum(heights) == len(a.intervals)
-    assert all(t.get_text().endswith("up") for t in faces.get_xticklabels())
-    ticks = faces.yaxis.get_major_locator().tick_values(0, 5)
+    assert heights.tolist() == expect.tolist() and heights.sum() == len(a.intervals)
+    labels = faces.x.labels(faces.x.tick_values(*faces.xlim))
+    assert len(labels) == 6 and all(t.endswith("up") for t in labels)
+    ticks = faces.y.tick_values(0, 5)
     assert np.allclose(ticks, np.round(ticks))
+    for hemisphere in figures["faces"].axes[1:]:  # the unit circle drawn round
+        (x0, x1), (y0, y1) = hemisphere.limits()
+        assert np.isclose((x1 - x0) / hemisphere.box[2], (y1 - y0) / hemisphere.box[3])
 
 
 def test_pose_faces_names_the_axis_nearest_to_up():
@@ -144,14 +162,25 @@ def test_pose_faces_names_the_axis_nearest_to_up():
     assert report.FACES[0] == "+x" and report.pose_faces(d).tolist() == [4, 1, 3, 5]
 
 
-def test_every_listed_png_is_written(xsens, tmp_path):
+def _svg_ok(path: Path) -> None:
+    root = ET.fromstring(path.read_text(encoding="utf-8"))  # well-formed: text escaped
+    assert root.tag == "{http://www.w3.org/2000/svg}svg" and int(root.get("width")) > 0, path.name
+
+
+def test_every_listed_svg_is_written_and_inline_in_the_page(xsens, tmp_path):
     acc, gyr, a, g = xsens
     sections = [report.accel_report(tmp_path, acc, a, None), report.gyro_report(tmp_path, gyr, acc, a, g, None)]
     names = [name for section in sections for name, _ in section.images]
-    assert "pose_faces.png" in names
+    assert "pose_faces.svg" in names and len(names) == 6
     for name in names:
-        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
-    assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(names)
+        _svg_ok(tmp_path / name)
+    assert sorted(p.name for p in tmp_path.glob("*.svg")) == sorted(names)
+    calibration = {"model": "T K (raw - b)", "inputs": [], "calibgraph": "test", "created": "now"}
+    report.write_html(tmp_path / "report.html", "IMU intrinsics", calibration, sections)
+    page = (tmp_path / "report.html").read_text(encoding="utf-8")
+    assert page.count("<svg ") == len(names) and "<img" not in page
+    for name in names:
+        assert (tmp_path / name).read_text(encoding="utf-8") in page, name
 
 
 def test_mag_figures_have_units_and_one_scale(tmp_path):
@@ -170,9 +199,12 @@ def test_mag_figures_have_units_and_one_scale(tmp_path):
     norm = mag_report.figure_norm_error(t - t[0], raw, result)
     for fig in (sphere, norm):
         _assert_units(fig)
-        _legends_beside(fig)
-    limits = {ax.get_ylim() for ax in norm.axes}
+    assert _legends_beside(sphere) == 2 and _legends_beside(norm) == 0
+    assert all(ax.equal for ax in sphere.axes)  # projections and views to scale
+    limits = {ax.ylim for ax in norm.axes}
     assert len(limits) == 1  # raw, start and calibrated on one scale
     section = mag_report.mag_report(tmp_path, stream, result, None, None)
+    assert [name for name, _ in section.images] == ["mag_sphere.svg", "mag_norm_error.svg"]
     for name, _ in section.images:
+        _svg_ok(tmp_path / name)
         assert (tmp_path / name).stat().st_size > 5_000, name

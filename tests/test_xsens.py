@@ -70,8 +70,8 @@ def test_cli_run_writes_the_documented_results(tmp_path):
     assert cal["config"]["gravity"] == XSENS_GRAVITY and cal["config"]["static"]["init_duration"] == 50
     assert cal["calibgraph"]
     html = (out / "report.html").read_text()
-    for png in ("gravity_norm_error.png", "static_intervals.png", "detection_sweep.png"):
-        assert png in html and (out / png).stat().st_size > 10_000
+    for svg in ("gravity_norm_error.svg", "static_intervals.svg", "detection_sweep.svg"):
+        assert (out / svg).stat().st_size > 4_000 and (out / svg).read_text() in html  # written and inline
     assert not list(tmp_path.glob(".out.partial-*"))
 
 

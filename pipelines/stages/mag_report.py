@@ -1,5 +1,6 @@
 """Magnetometer report: the samples on the sphere before and after, the norm error per sample,
-the dip angle per static pose; and the parameter tables (HTML and the CLI's text)."""
+the dip angle per static pose (SVG, :mod:`calibgraph.svgplot`: each ``NAME.svg``, inline in
+``report.html`` too); and the parameter tables (HTML and the CLI's text)."""
 
 from __future__ import annotations
 
@@ -10,11 +11,13 @@ import numpy as np
 
 from calibgraph.dataset import Stream
 from calibgraph.pipelines.base import ReportSection
-from calibgraph.pipelines.stages.report import (
-    html_table as _table, integer_ticks, legend_beside, new_figure, plot_dots, save,
-)
+from calibgraph.pipelines.stages.report import COLORS, ORANGE, html_table as _table
+from calibgraph.svgplot import Axes, Figure
 
 MAX_POINTS = 4000  # plotted samples (a random subset beyond that)
+RED = COLORS[0]
+BLUE = COLORS[2]
+AZIMUTH, ELEVATION = np.radians(-60.0), np.radians(25.0)  # the 3-D view's direction
 
 
 def _subset(n: int, rng=None) -> np.ndarray:
@@ -26,60 +29,84 @@ def _units_label(result) -> str:
     return result.units if result.units != "counts" else "counts"
 
 
-def figure_sphere(raw: np.ndarray, result):
+def _view() -> np.ndarray:
+    """Rows: the 3-D view's right, up and towards-the-viewer directions (orthographic)."""
+    ca, sa, ce, se = np.cos(AZIMUTH), np.sin(AZIMUTH), np.cos(ELEVATION), np.sin(ELEVATION)
+    return np.array([[-sa, ca, 0.0], [-se * ca, -se * sa, ce], [ce * ca, ce * sa, se]])
+
+
+def _draw_3d(ax: Axes, data: np.ndarray, bad: np.ndarray, centre: np.ndarray, unit: str, sphere: bool) -> None:
+    """``data`` seen from (AZIMUTH, ELEVATION) about ``centre``: the far half of the cloud paler,
+    the body axes as arrows from the centre; ``sphere`` adds the unit sphere's outline, equator
+    and meridians (their far halves dotted)."""
+    view = _view()
+    p = (data - centre) @ view.T
+    near = p[:, 2] >= 0
+    for keep, alpha in ((~near & ~bad, 0.2), (near & ~bad, 0.55)):
+        ax.dots(p[keep, 0], p[keep, 1], color=BLUE, size=2.0, alpha=alpha)
+    ax.dots(p[bad, 0], p[bad, 1], color=RED, size=3.5)
+    radius = float(np.max(np.linalg.norm(data - centre, axis=1))) if len(data) else 1.0
+    for k, name in enumerate("xyz"):
+        tip = 1.2 * radius * view[:2, k]
+        ax.line([0, tip[0]], [0, tip[1]], color="#444444", width=1.0)
+        ax.text(tip[0], tip[1], name, color="#444444", size=12, dx=4 if tip[0] >= 0 else -4, dy=2,
+                anchor="start" if tip[0] >= 0 else "end")
+    if sphere:
+        angle = np.linspace(0, 2 * np.pi, 181)
+        ax.line(np.cos(angle), np.sin(angle), color="#999999", width=0.8)
+        zero = np.zeros_like(angle)
+        for ring in (np.c_[np.cos(angle), np.sin(angle), zero], np.c_[np.cos(angle), zero, np.sin(angle)],
+                     np.c_[zero, np.cos(angle), np.sin(angle)]):
+            q = ring @ view.T
+            front = q[:, 2] >= 0
+            ax.line(q[:, 0], np.where(front, q[:, 1], np.nan), color="#999999", width=0.6)
+            ax.line(q[:, 0], np.where(front, np.nan, q[:, 1]), color="#bbbbbb", width=0.6, style=":")
+    ax.equal = True
+    ax.xlabel = f"across the view [{unit}]"
+    ax.ylabel = f"up the view [{unit}]"
+
+
+def figure_sphere(raw: np.ndarray, result) -> Figure:
     """Three projections and a 3-D view of the raw samples (top) and the calibrated ones divided by
     the field norm (bottom, on the unit sphere); samples beyond 5 sigma in red."""
-    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3-D projection)
-
     pick = _subset(len(raw))
     x = raw[pick]
     m = result.apply(x) / result.field_norm
     bad = np.abs(result.field_norm - np.linalg.norm(m * result.field_norm, axis=1)) > 5 * result.noise_sigma * np.sqrt(result.variance_factor)
-    fig, grid = new_figure(13, 6.8, 2, 4, right=1.5, top=0.6, hspace=0.45, wspace=0.45)
-    pairs = ((0, 1), (0, 2), (1, 2))
+    shown = f", a subset of {len(pick)} shown" if len(pick) < len(raw) else ""
+    fig = Figure(1300, 700, "mag_sphere",
+                 title=f"Magnetometer samples ({len(raw)}{shown}): raw, and calibrated on the unit sphere "
+                       f"({100 * result.coverage.share:.0f}% of its cells covered)")
+    grid = fig.grid(2, 4, left=90, right=150, top=70, bottom=60, hspace=95, wspace=85)
     circle = np.linspace(0, 2 * np.pi, 200)
     raw_units = _units_label(result)
     for row, (data, label, unit) in enumerate(((x, "raw", raw_units), (m, "calibrated / field norm", "1"))):
-        for col, (i, j) in enumerate(pairs):
-            ax = grid[row, col]
-            ax.plot(data[~bad, i], data[~bad, j], ".", ms=1.2, color="#1f77b4", alpha=0.5)
-            ax.plot(data[bad, i], data[bad, j], ".", ms=2.5, color="#d62728")
+        for col, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
+            ax = grid[row][col]
+            ax.dots(data[~bad, i], data[~bad, j], size=2.0, color=BLUE, alpha=0.5)
+            ax.dots(data[bad, i], data[bad, j], size=3.5, color=RED)
             if row == 1:
-                ax.plot(np.cos(circle), np.sin(circle), color="k", lw=0.7)
+                ax.line(np.cos(circle), np.sin(circle), color="#222222", width=0.8)
             else:
-                ax.plot(result.b[i], result.b[j], "+", color="k", ms=10)
-            ax.set_aspect("equal", adjustable="datalim")
-            ax.set_xlabel(f"{'xyz'[i]} [{unit}]")
-            ax.set_ylabel(f"{'xyz'[j]} [{unit}]")
-            ax.set_title(f"{label}: {'xyz'[i]}-{'xyz'[j]}", fontsize=9)
-        position = grid[row, 3].get_position()
-        grid[row, 3].remove()
-        ax3 = fig.add_axes(position, projection="3d")
-        ax3.scatter(data[~bad, 0], data[~bad, 1], data[~bad, 2], s=0.6, color="#1f77b4", alpha=0.4)
-        ax3.scatter(data[bad, 0], data[bad, 1], data[bad, 2], s=2.0, color="#d62728")
-        if row == 1:
-            uu, vv = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
-            ax3.plot_wireframe(np.cos(uu) * np.sin(vv), np.sin(uu) * np.sin(vv), np.cos(vv), color="0.6", lw=0.3)
-        ax3.set_box_aspect((1, 1, 1))
-        ax3.set_xlabel(f"x [{unit}]", fontsize=8)
-        ax3.set_ylabel(f"y [{unit}]", fontsize=8)
-        ax3.set_zlabel(f"z [{unit}]", fontsize=8)
-        ax3.tick_params(labelsize=7)
-        ax3.set_title(f"{label}: 3-D", fontsize=9)
-        ax3.plot([], [], ".", ms=6, color="#1f77b4", label="sample")  # legend entries: dots of a visible size
-        ax3.plot([], [], ".", ms=6, color="#d62728", label="beyond 5σ")
-        ax3.plot([], [], "+" if row == 0 else "-", ms=8, lw=0.7, color="k", label="hard iron b" if row == 0 else "unit circle")
-        ax3.legend(loc="upper left", bbox_to_anchor=(1.12, 1.0), borderaxespad=0.0, frameon=False, fontsize=8)
-    fig.suptitle(f"Magnetometer samples ({len(raw)}{', a subset of ' + str(len(pick)) + ' shown' if len(pick) < len(raw) else ''}): "
-                 f"raw, and calibrated on the unit sphere ({100 * result.coverage.share:.0f}% of its cells covered)", fontsize=10)
+                ax.dots([result.b[i]], [result.b[j]], color="#222222", size=12, marker="+")
+            ax.equal = True
+            ax.xlabel = f"{'xyz'[i]} [{unit}]"
+            ax.ylabel = f"{'xyz'[j]} [{unit}]"
+            ax.title = f"{label}: {'xyz'[i]}-{'xyz'[j]}"
+        view = grid[row][3]
+        _draw_3d(view, data, bad, np.asarray(result.b, float) if row == 0 else np.zeros(3), unit, sphere=row == 1)
+        view.title = f"{label}: 3-D view"
+        view.dots([], [], color=BLUE, size=6, label="sample")  # legend entries: dots of a visible size
+        view.dots([], [], color=RED, size=6, label="beyond 5σ")
+        if row == 0:
+            view.dots([], [], color="#222222", size=10, marker="+", label="hard iron b\n(projections)")
+        else:
+            view.line([], [], color="#222222", width=0.8, label="unit circle\n(projections)")
+        view.legend = True
     return fig
 
 
-def plot_sphere(path: Path, raw: np.ndarray, result) -> None:
-    save(figure_sphere(raw, result), path)
-
-
-def figure_norm_error(t: np.ndarray, raw: np.ndarray, result, time_axis: bool = True):
+def figure_norm_error(t: np.ndarray, raw: np.ndarray, result, time_axis: bool = True) -> Figure:
     """F - ||m|| per sample: raw (scaled uniformly), the algebraic start and after calibration, on
     one scale (set by the raw reading's spread; outliers beyond it clip)."""
     F = result.field_norm
@@ -93,45 +120,37 @@ def figure_norm_error(t: np.ndarray, raw: np.ndarray, result, time_axis: bool = 
     units = result.field_units if result.field_units != "1" else "1 = field norm"
     spread = [float(1.4826 * np.median(np.abs(err - np.median(err)))) for err, _ in panels]
     lim = max(float(np.quantile(np.abs(panels[0][0]), 0.995)) * 1.15, 8 * spread[-1], 1e-12)
-    fig, axes = new_figure(11, 7.5, 3, 1, right=0.3, hspace=0.3, sharex=True, sharey=True)
-    for ax, (err, title), med in zip(axes[:, 0], panels, spread):
-        plot_dots(ax, t, np.clip(err, -lim, lim), ms=1.5, ylim=(-lim, lim), color="0.45")
-        ax.axhline(0, color="k", lw=0.6)
+    fig = Figure(1100, 750, "mag_norm_error")
+    grid = fig.grid(3, 1, left=100, right=30, hspace=45, sharex=True, sharey=True)
+    for (ax,), (err, title), med in zip(grid, panels, spread):
+        ax.dots(t, np.clip(err, -lim, lim), size=2.5, color="#737373")
+        ax.hline(0.0, width=0.7)
         rms = float(np.sqrt(np.mean(err**2)))
         clipped = int(np.count_nonzero(np.abs(err) > lim))
-        ax.set_title(f"F − ‖m‖, {title}: RMS {rms:.4g}, robust σ {med:.3g} [{units}]"
-                     + (f"; {clipped} beyond the scale, drawn at its edge" if clipped else ""), fontsize=9)
-        ax.set_ylabel(f"F − ‖m‖ [{units}]")
-    axes[0, 0].set_ylim(-lim, lim)
-    axes[-1, 0].set_xlabel("time [s]" if time_axis else "sample [index]")
+        ax.title = (f"F − ‖m‖, {title}: RMS {rms:.4g}, robust σ {med:.3g} [{units}]"
+                    + (f"; {clipped} beyond the scale, drawn at its edge" if clipped else ""))
+        ax.ylabel = f"F − ‖m‖ [{units}]"
+    grid[0][0].y.fixed = (-lim, lim)
+    grid[-1][0].xlabel = "time [s]" if time_axis else "sample [index]"
     return fig
 
 
-def plot_norm_error(path: Path, t: np.ndarray, raw: np.ndarray, result) -> None:
-    save(figure_norm_error(t, raw, result, time_axis=bool(np.any(np.diff(t) != 1.0))), path)
-
-
-def figure_dip(align):
+def figure_dip(align) -> Figure:
     k = np.arange(len(align.angles_after_deg))
-    dip_before = align.angles_before_deg - 90.0
-    dip_after = align.angles_after_deg - 90.0
-    fig, axes = new_figure(11, 3.8, right=2.4)
-    ax = axes[0, 0]
-    ax.plot(k, dip_before, "o", ms=4, color="0.6",
+    fig = Figure(1100, 380, "mag_dip")
+    ((ax,),) = fig.grid(left=110, right=230)
+    ax.dots(k, align.angles_before_deg - 90.0, size=7, color="#999999",
             label=f"R = I\n(spread {align.residual_rms_deg_before:.3f}°)")
-    ax.plot(k, dip_after, "o", ms=4, color="#1f77b4",
+    ax.dots(k, align.angles_after_deg - 90.0, size=7, color=BLUE,
             label=f"R_body_mag estimated\n(spread {align.residual_rms_deg:.3f}°)")
-    ax.axhline(align.dip_deg, color="#ff7f0e", ls="--", label=f"dip {align.dip_deg:.3f}\n± {align.psi_sigma_deg:.3f}°")
-    ax.set_xlabel("static pose [index]")
-    ax.set_ylabel("dip: angle of the field below\nthe horizontal of gravity [deg]")
-    integer_ticks(ax.xaxis)
-    ax.set_title("Dip angle per static pose: it is the same in every pose once the magnetometer is aligned", fontsize=10)
-    legend_beside(ax)
+    ax.hline(align.dip_deg, color=ORANGE, style="--", width=1.2,
+             label=f"dip {align.dip_deg:.3f}\n± {align.psi_sigma_deg:.3f}°")
+    ax.x.integer = True
+    ax.xlabel = "static pose [index]"
+    ax.ylabel = "dip: angle of the field below\nthe horizontal of gravity [deg]"
+    ax.title = "Dip angle per static pose: it is the same in every pose once the magnetometer is aligned"
+    ax.legend = True
     return fig
-
-
-def plot_dip(path: Path, align) -> None:
-    save(figure_dip(align), path)
 
 
 def parameter_rows(result, reference: dict | None = None) -> list[tuple[str, str, str, str]]:
@@ -170,8 +189,8 @@ def alignment_rows(align, reference: dict | None = None) -> list[tuple[str, str,
 def mag_report(out: Path, stream: Stream, result, align, reference: dict | None) -> ReportSection:
     raw = np.asarray(stream.values, float)[result.index]
     t = np.asarray(stream.t, float)[result.index]
-    plot_sphere(out / "mag_sphere.png", raw, result)
-    plot_norm_error(out / "mag_norm_error.png", t - t[0], raw, result)
+    figure_sphere(raw, result).save(out / "mag_sphere.svg")
+    figure_norm_error(t - t[0], raw, result, time_axis=bool(np.any(np.diff(t) != 1.0))).save(out / "mag_norm_error.svg")
     units = result.field_units if result.field_units != "1" else "(normalised)"
     text = (
         f"<p>{len(raw)} samples; raw units: {html.escape(result.units_note)}. Model: {html.escape(result.mode)}, "
@@ -184,11 +203,11 @@ def mag_report(out: Path, stream: Stream, result, align, reference: dict | None)
         f"Coverage: {100 * result.coverage.share:.0f}% of {result.coverage.cells} cells of the sphere of directions.</p>"
         + _table(parameter_rows(result, reference), reference)
     )
-    images = [("mag_sphere.png", "Raw samples (top) and calibrated ones on the unit sphere (bottom): three "
+    images = [("mag_sphere.svg", "Raw samples (top) and calibrated ones on the unit sphere (bottom): three "
                                  "projections and a 3-D view"),
-              ("mag_norm_error.png", "Norm error per sample: the raw reading, the algebraic start, and after calibration")]
+              ("mag_norm_error.svg", "Norm error per sample: the raw reading, the algebraic start, and after calibration")]
     if align is not None:
-        plot_dip(out / "mag_dip.png", align)
+        figure_dip(align).save(out / "mag_dip.svg")
         text += (
             f"<h3>Alignment to the IMU</h3><p>{len(align.poses.a)} static poses of the accelerometer (detector "
             f"multiplier {align.multiplier:g}); accelerometer {html.escape(align.accel_source)}. "
@@ -199,7 +218,7 @@ def mag_report(out: Path, stream: Stream, result, align, reference: dict | None)
               f"after; variance factor {align.variance_factor:.3g}.</p>"
             + _table(alignment_rows(align, reference), reference)
         )
-        images.append(("mag_dip.png", "Dip angle per static pose, before and after the alignment"))
+        images.append(("mag_dip.svg", "Dip angle per static pose, before and after the alignment"))
     for note in result.notes:
         text += f"<p><b>Note.</b> {html.escape(note)}</p>"
     return ReportSection("Magnetometer", text, images)
