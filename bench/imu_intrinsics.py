@@ -5,12 +5,15 @@
 Prints, for each stage, the median and best wall time, samples per second, and the ratio to the
 C++/Ceres reference implementation of the same method (imu_tk) on a 2-core machine. Reading the
 file is not timed (it is not part of the reference's step either). Then the whole ``calibgraph
-run`` process, without plots and with its report (PNGs and report.html).
+run`` process, without plots and with its report (six SVG plots, inline in report.html): judged
+against the reference's whole process, and, since the machine's load moves both, by their ratio
+(with the report over without, at most 1.45: the issue's 1.5 x 0.56 s over the 0.58 s without).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -24,6 +27,7 @@ GRAVITY = 9.81744
 # imu_tk's accelerometer step (detection sweep included) on this recording, 2 cores
 REFERENCE_S = {"accelerometer (sweep included)": 0.25, "gyroscope": 0.24, "both sensors": 0.5}  # both: the two stages and the joint refinement
 REFERENCE_PROCESS_S = 0.6  # imu_tk's whole process on this recording
+REPORT_RATIO = 1.45  # with the report over without, on one machine: 1.5 x 0.56 s / 0.58 s
 
 
 def _time(fn, repeat: int) -> list[float]:
@@ -85,17 +89,24 @@ def main() -> int:
     out = Path("/tmp") / "calibgraph-bench-out"
     cmd = [str(exe), "run", "imu_intrinsics", "--input", f"accel={ACC}", "--input", f"gyro={GYRO}", "--out", str(out), "-q",
            "--set", f"gravity={GRAVITY}", "--set", "static.init_duration=50"]
+    ways = {"whole calibgraph run, no plots": ["--set", "report.plots=false"], "whole calibgraph run, with report": []}
+    process: dict[str, list[float]] = {name: [] for name in ways}
+    for _ in range(args.process_repeat):  # interleaved: a change in the machine's load hits both ways alike
+        for name, extra in ways.items():
+            process[name] += _time(lambda: subprocess.run(cmd + extra, check=True, capture_output=True), 1)
     whole = {}
-    for name, extra in (("whole calibgraph run, no plots", ["--set", "report.plots=false"]),
-                        ("whole calibgraph run, with report", [])):
-        process = _time(lambda: subprocess.run(cmd + extra, check=True, capture_output=True), args.process_repeat)
-        whole[name] = med = statistics.median(process)
-        print(f"{name:34s} {med:9.4f} {min(process):8.4f} {'':>11s} {REFERENCE_PROCESS_S:12.3f} "
+    for name, times in process.items():
+        whole[name] = med = statistics.median(times)
+        print(f"{name:34s} {med:9.4f} {min(times):8.4f} {'':>11s} {REFERENCE_PROCESS_S:12.3f} "
               f"{med / REFERENCE_PROCESS_S:7.3f}")
     print("\ntarget: each stage at most half the reference (ratio <= 0.5):", "met" if ok else "NOT met")
+    bare, full = whole["whole calibgraph run, no plots"], whole["whole calibgraph run, with report"]
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"{os.cpu_count()} cores, load average {load:.2f} (other processes slow the timings)")
     print("target: the whole process no slower than the reference without plots, at most 1.5x it with the report:",
-          "met" if whole["whole calibgraph run, no plots"] <= REFERENCE_PROCESS_S
-          and whole["whole calibgraph run, with report"] <= 1.5 * REFERENCE_PROCESS_S else "NOT met")
+          "met" if bare <= REFERENCE_PROCESS_S and full <= 1.5 * REFERENCE_PROCESS_S else "NOT met")
+    print(f"on this machine: with the report / without = {full / bare:.2f} (target {REPORT_RATIO}):",
+          "met" if full <= REPORT_RATIO * bare else "NOT met")
     return 0
 
 
