@@ -255,6 +255,11 @@ def _accel_values(accel: Stream, cfg: Any, intervals: StaticIntervals) -> tuple[
     pre = initial_guess(intervals.means(raw), GRAVITY)
     if pre.units == "m/s^2":
         return raw, "as recorded (looks like m/s^2), uncalibrated: its misalignment enters R_body_mag"
+    if accel.units == "counts" or pre.units == "counts":
+        # counts carry a bias and scale per axis, and a misalignment, that no fit of these poses
+        # determines well enough: they would enter R_body_mag unseen by its covariance
+        raise InputError(accel.path, "the accelerometer readings are raw counts, which need their calibration: run "
+                         "imu_intrinsics on them and give its calibration.yaml as alignment.accel_calibration")
     return pre.apply(raw), (f"as recorded ({pre.units}), scaled and offset per axis by an ellipsoid fit of the poses; "
                             "uncalibrated otherwise: its misalignment enters R_body_mag")
 
