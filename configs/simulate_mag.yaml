@@ -28,3 +28,9 @@ R_body_mag_rpy_deg: [2.0, -1.5, 4.0]  # the magnetometer's mounting in the body 
 accel_noise: 0.01            # m/s^2 per axis (poses: the accelerometer is ideal otherwise)
 gravity: 9.80665
 outputs: [table]             # table and/or tlog
+realism:                     # beyond the calibration's model (0: off); hand-held values in brackets
+  turn_wobble: 0.0           # hand: each turn's second axis, perpendicular, as a share of its angle [0.3]
+  tremor_deg: 0.0            # hand tremor, RMS angle per axis [0.02-0.1]
+  tremor_hz: [4.0, 12.0]     # its band
+  bias_walk: 0.0             # the hard iron's random walk, field units per sqrt(s) [1e-4]
+  quantum: 0.0               # raw readings rounded to this step, raw units [0.0015 gauss = 0.15 uT]

@@ -19,6 +19,19 @@ noise)``, with white noise of ``noise_sigma`` per axis (in field units); a share
 the samples gets a spike of 0.2-1 field added. With ``structure: general`` T also holds the
 rotation into the body frame, so ``R_body_mag`` must then be the identity. The truth's K and b are
 in the raw units: ``K = scale / |h|_raw``, ``b = hard_iron x |h|_raw`` (hard iron in field units).
+
+``realism`` adds what real hand-turned sessions have beyond that model (all off by default):
+
+- ``turn_wobble``: each hand turn's axis changes during the turn,
+  ``R(tau) = R_i Exp(s(tau) phi) Exp(c(tau) psi)`` with ``psi`` perpendicular to ``phi``,
+  ``|psi| = turn_wobble |phi|``, ``s = (1 - cos(pi tau)) / 2`` and ``c = sin(pi tau)``, zero at
+  both ends (so the turn still ends on ``R_(i+1)``);
+- ``tremor_deg``: hand tremor, ``R(t) <- R(t) Exp(delta(t))`` with ``delta`` Gaussian noise
+  band-limited to ``tremor_hz`` (4-12 Hz), ``tremor_deg`` RMS per axis;
+- ``bias_walk``: the hard iron walks, ``b(t_k) = b + sum_j w_j``, ``w_j ~ N(0, bias_walk^2 dt)``
+  (field units per sqrt(s)); the truth written is its time mean, which ``b`` is set to;
+- ``quantum``: raw readings rounded to this step of the raw units (an LSB: 0.0015 gauss =
+  0.15 uT); counts are rounded to integers in any case.
 """
 
 from __future__ import annotations
@@ -47,6 +60,22 @@ class MagTruth(Strict):
     outliers: float = Field(0.02, ge=0, le=0.5)
 
 
+class MagRealism(Strict):
+    """What real sessions have beyond the calibration's model (0: off)."""
+
+    turn_wobble: float = Field(0.0, ge=0, le=1)  # the second axis of a hand turn, a share of its angle
+    tremor_deg: float = Field(0.0, ge=0, le=1)  # RMS per axis (hands: 0.02-0.1)
+    tremor_hz: tuple[float, float] = (4.0, 12.0)  # its band
+    bias_walk: float = Field(0.0, ge=0)  # hard iron random walk, field units per sqrt(s)
+    quantum: float = Field(0.0, ge=0)  # raw readings rounded to this step (raw units; 0: not rounded)
+
+    @model_validator(mode="after")
+    def _band(self):
+        if not 0 < self.tremor_hz[0] < self.tremor_hz[1]:
+            raise ValueError("tremor_hz: give [low, high] with 0 < low < high")
+        return self
+
+
 class MagSimulateConfig(Strict):
     simulate: Literal["magnetometer_session"] = "magnetometer_session"
     seed: int = 0
@@ -68,6 +97,7 @@ class MagSimulateConfig(Strict):
     accel_noise: float = Field(0.01, ge=0)  # m/s^2 per axis; the accelerometer is ideal otherwise
     gravity: float = 9.80665
     outputs: list[Literal["table", "tlog"]] = Field(default_factory=lambda: ["table"])
+    realism: MagRealism = Field(default_factory=MagRealism)
 
     @model_validator(mode="after")
     def _general_has_no_rotation(self):
@@ -109,11 +139,36 @@ def _hand_path(cfg: MagSimulateConfig, rng) -> np.ndarray:
     else:
         targets = [random_rotation(rng) for _ in range(keys)]
     out = []
+    wobble = cfg.realism.turn_wobble
     for R0, R1 in zip(targets[:-1], targets[1:]):
         phi = log_so3(R0.T @ R1)
-        s = (1 - np.cos(np.pi * np.arange(per_turn) / per_turn)) / 2
-        out.extend(R0 @ exp_so3(si * phi) for si in s)
+        tau = np.arange(per_turn) / per_turn
+        s = (1 - np.cos(np.pi * tau)) / 2
+        psi = wobble * np.linalg.norm(phi) * _perpendicular(phi, rng) if wobble > 0 else np.zeros(3)
+        # Exp(s phi) Exp(c psi): the rate's axis turns from phi towards psi and back; c(0) = c(1) = 0
+        c = np.sin(np.pi * tau)
+        out.extend(R0 @ exp_so3(si * phi) @ exp_so3(ci * psi) for si, ci in zip(s, c))
     return np.array(out[: cfg.samples])
+
+
+def _perpendicular(v: np.ndarray, rng) -> np.ndarray:
+    """A unit vector perpendicular to ``v``, at a random angle about it."""
+    a = rng.normal(size=3)
+    a -= v * (a @ v) / max(v @ v, 1e-300)
+    return a / np.linalg.norm(a)
+
+
+def tremor(rng, n: int, rate_hz: float, rms_deg: float, band_hz: tuple[float, float]) -> np.ndarray:
+    """(n, 3) rotation vectors (rad) of hand tremor: white Gaussian noise whose spectrum is cut to
+    ``band_hz`` (FFT), scaled to ``rms_deg`` RMS per axis."""
+    if rms_deg == 0 or n < 4:
+        return np.zeros((n, 3))
+    spectrum = np.fft.rfft(rng.normal(size=(n, 3)), axis=0)
+    f = np.fft.rfftfreq(n, 1.0 / rate_hz)
+    spectrum[(f < band_hz[0]) | (f > band_hz[1])] = 0.0
+    x = np.fft.irfft(spectrum, n=n, axis=0)
+    rms = np.sqrt(np.mean(x**2, axis=0))
+    return x * np.radians(rms_deg) / np.where(rms > 0, rms, 1.0)
 
 
 def _heading_path(cfg: MagSimulateConfig, rng) -> tuple[np.ndarray, list[tuple[float, float]]]:
@@ -135,12 +190,17 @@ def _heading_path(cfg: MagSimulateConfig, rng) -> tuple[np.ndarray, list[tuple[f
     return np.concatenate([np.array(rotations), _hand_path(cfg, rng)]), static
 
 
+def field_raw(cfg: MagSimulateConfig) -> float:
+    """The field's strength in the raw units."""
+    return cfg.field_gauss * (cfg.counts_per_gauss if cfg.units == "counts" else 1.0 / GAUSS_PER[cfg.units])
+
+
 def true_calibration(cfg: MagSimulateConfig) -> TrueTriad:
     """The true calibration of the raw readings, for ``field_norm: 1``."""
     truth = cfg.magnetometer
-    field_raw = cfg.field_gauss * (cfg.counts_per_gauss if cfg.units == "counts" else 1.0 / GAUSS_PER[cfg.units])
-    return true_triad(truth.structure, truth.misalignment, np.asarray(truth.scale) / field_raw,
-                      np.asarray(truth.hard_iron) * field_raw, "magnetometer")
+    h = field_raw(cfg)
+    return true_triad(truth.structure, truth.misalignment, np.asarray(truth.scale) / h,
+                      np.asarray(truth.hard_iron) * h, "magnetometer")
 
 
 def truth_theta(cfg: MagSimulateConfig) -> tuple[TrueTriad, np.ndarray]:
@@ -160,6 +220,10 @@ def simulate_mag_session(cfg: MagSimulateConfig) -> MagSession:
                                   cfg.motion_duration)
     n = len(Rs)
     t = np.arange(n) / cfg.rate_hz
+    real = cfg.realism
+    if real.tremor_deg > 0:
+        Rs = np.einsum("nij,njk->nik", Rs, np.array([exp_so3(d) for d in tremor(rng, n, cfg.rate_hz, real.tremor_deg,
+                                                                                   real.tremor_hz)]))
     dip = np.radians(cfg.dip_deg)
     h_world = np.array([np.cos(dip), 0.0, np.sin(dip)])  # unit, NED
     g_world = np.array([0.0, 0.0, cfg.gravity])
@@ -174,8 +238,15 @@ def simulate_mag_session(cfg: MagSimulateConfig) -> MagSession:
     spikes *= (rng.uniform(0.2, 1.0, n) / np.linalg.norm(spikes, axis=1))[:, None]
     noisy[outlier] += spikes[outlier]
     raw = true.raw(noisy)
+    walk = np.zeros((n, 3))
+    if real.bias_walk > 0:  # in field units, about the walk's time mean (the truth's b)
+        walk = np.cumsum(rng.normal(scale=real.bias_walk / np.sqrt(cfg.rate_hz), size=(n, 3)), axis=0)
+        walk -= walk.mean(axis=0)
+        raw = raw + walk * field_raw(cfg)
     if cfg.units == "counts":
         raw = np.round(raw)
+    elif real.quantum > 0:
+        raw = np.round(raw / real.quantum) * real.quantum
     truth = {
         "model": "calibrated = T K (raw - b), norm 1; raw readings are b + (T K)^-1 (h_mag / |h| + noise)",
         "seed": cfg.seed,
@@ -190,6 +261,7 @@ def simulate_mag_session(cfg: MagSimulateConfig) -> MagSession:
         "R_body_mag": R_bm.tolist(),
         "R_body_mag_rpy_deg": list(cfg.R_body_mag_rpy_deg),
         "static_intervals": [[float(a), float(b)] for a, b in static],
+        "hard_iron_drift": float(np.max(np.linalg.norm(walk, axis=1))),  # field units, largest from the mean
     }
     return MagSession(t, raw, accel, Rs, outlier, static, truth)
 
