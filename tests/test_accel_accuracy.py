@@ -23,7 +23,8 @@ def _run(seed: int, units: str = "si", residual: str = "sample", **accel):
                               accelerometer={"residual": residual, **accel})
     stream = Stream("accel", 0, session.t, session.accel, "as recorded", "simulated", Path(f"sim-{seed}"))
     result = calibrate(stream, gravity=sim.gravity, static=cfg.static, accel=cfg.accelerometer, solver=cfg.solver)
-    truth = MODEL.pack(sim.accelerometer.misalignment, sim.accelerometer.K, sim.accelerometer.b)
+    # the bias walks: the truth is its mean over the still poses
+    truth = MODEL.pack(sim.accelerometer.misalignment, sim.accelerometer.K, session.truth["accelerometer"]["b"])
     return result, truth, session
 
 
@@ -69,7 +70,7 @@ def test_robust_kernel_resists_outlier_poses():
     for start, end in session.static[5:7]:
         inside = (session.t >= start) & (session.t <= end)
         raw[inside] = b + (raw[inside] - b) * 1.015
-    truth = MODEL.pack(sim.accelerometer.misalignment, sim.accelerometer.K, sim.accelerometer.b)
+    truth = MODEL.pack(sim.accelerometer.misalignment, sim.accelerometer.K, session.truth["accelerometer"]["b"])
     clean, _, _ = _run(3)  # the same session without the bad poses: the precision to expect
     z = {}
     for kernel in ("none", "cauchy"):

@@ -20,7 +20,7 @@ from calibgraph.mavlink_writer import imu_messages, new_mav, write_dataflash, wr
 from calibgraph.readers.rosbag import read_rosbag
 from calibgraph.readers.table import TableOptions, read_table
 from calibgraph.readers.tlog import read_tlog
-from calibgraph.simulation.imu import SimulateConfig, pose_path, simulate_from_config
+from calibgraph.simulation.imu import SimulateConfig, simulate_from_config, simulate_session
 from calibgraph.triad import TriadModel
 
 REPO = Path(__file__).resolve().parents[1]
@@ -48,11 +48,10 @@ def truth_calibration(sim: Path, out: Path) -> Path:
 
 
 def true_motion(overrides: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """The simulator's true specific force and body rates (its first draws, before the noise)."""
+    """The simulator's true specific force and body rates at the samples (before noise, bias and rounding)."""
     cfg = SimulateConfig(**{k: float(v) if "." in v else int(v) for k, v in (o.split("=") for o in overrides)})
-    rng = np.random.default_rng(cfg.seed)
-    Rs, omega, _ = pose_path(rng, cfg.rate_hz, cfg.init_duration, cfg.poses, cfg.static_duration, cfg.motion_duration)
-    return -np.einsum("nji,j->ni", Rs, np.array([0.0, 0.0, cfg.gravity])), omega
+    session = simulate_session(cfg)
+    return session.force, session.rate
 
 
 @pytest.fixture(scope="module")

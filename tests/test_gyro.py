@@ -111,16 +111,18 @@ def _calibrate(sim, s, joint=True):
     return j.accel, j.gyro
 
 
-def _truth(sim):
+def _truth(sim, s):
+    """The true calibrations; the biases walk, and the truth is their mean over the still poses."""
     g = sim.gyroscope
     a = sim.accelerometer
-    return acc.MODEL.pack(a.misalignment, a.K, a.b), gyr.MODEL.pack(g.misalignment, g.K, g.b)
+    return (acc.MODEL.pack(a.misalignment, a.K, s.truth["accelerometer"]["b"]),
+            gyr.MODEL.pack(g.misalignment, g.K, s.truth["gyroscope"]["b"]))
 
 
 def test_all_gyro_parameters_within_three_sigma():
     sim, s = _session(21)
     ra, rg = _calibrate(sim, s)
-    ta, tg = _truth(sim)
+    ta, tg = _truth(sim, s)
     zg, za = (rg.theta - tg) / rg.sigma, (ra.theta - ta) / ra.sigma
     assert np.all(np.abs(zg) < 3.0), dict(zip(gyr.MODEL.names, zg.round(2)))
     assert np.all(np.abs(za) < 3.0), dict(zip(acc.MODEL.names, za.round(2)))
@@ -136,21 +138,37 @@ def test_chi_square_spread_over_50_seeds(joint):
     for seed in range(50):
         sim, s = _session(500 + seed, poses=24)
         ra, rg = _calibrate(sim, s, joint=joint)
-        _, tg = _truth(sim)
+        _, tg = _truth(sim, s)
         e = rg.theta - tg
         d2.append(e @ np.linalg.solve(rg.cov, e))
     total, dof = float(np.sum(d2)), 50 * gyr.MODEL.size
     assert abs(total - dof) < 3.5 * np.sqrt(2 * dof), total
 
 
-@pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
-def test_fast_motion_at_100_hz_and_1_khz(rate_hz):
-    sim, s = _session(7, rate_hz=rate_hz, poses=18, motion_duration=(0.5, 0.7), static_duration=(2.0, 2.5))
+@pytest.mark.parametrize("rate_hz, wobble", [(100.0, 0.0), (1000.0, 0.0), (200.0, 0.3), (1000.0, 0.3)])
+def test_fast_motion_at_100_hz_and_1_khz(rate_hz, wobble):
+    """Turns of 0.5-0.7 s (over 300 deg/s). The integrator takes the rate as linear between samples
+    (Tedaldi et al.): exact for turns about a fixed axis at 100 Hz; about changing axes (wobble)
+    it needs 200 Hz (the limit is stated in docs/imu.md and pinned by the next test)."""
+    sim, s = _session(7, rate_hz=rate_hz, poses=18, motion_duration=(0.5, 0.7), static_duration=(2.0, 2.5),
+                      realism={"turn_wobble": wobble})
     assert s.truth["max_rate_deg_s"] >= 300.0
     ra, rg = _calibrate(sim, s)
-    _, tg = _truth(sim)
+    _, tg = _truth(sim, s)
     z = (rg.theta - tg) / rg.sigma
     assert np.all(np.abs(z) < 3.0), dict(zip(gyr.MODEL.names, z.round(2)))
+
+
+def test_fast_turns_about_changing_axes_at_100_hz_bias_the_scale():
+    """The limit of the rate-linear integration: at 100 Hz, turns of 300+ deg/s whose axis swings
+    bias K beyond its sigma while the pair residuals stay at their noise (no variance factor says
+    so). If this starts to fail, the integrator got better: update docs/imu.md."""
+    sim, s = _session(7, rate_hz=100.0, poses=18, motion_duration=(0.5, 0.7), static_duration=(2.0, 2.5),
+                      realism={"turn_wobble": 0.3})
+    ra, rg = _calibrate(sim, s)
+    _, tg = _truth(sim, s)
+    z = (rg.theta - tg) / rg.sigma
+    assert np.max(np.abs(z)) > 3.0 and rg.variance_factor < 1.5
 
 
 def test_xsens_gyro_scales_and_direction_error():
