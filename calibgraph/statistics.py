@@ -60,7 +60,9 @@ def interval_variance_factor(
     """
     w = kernel.weights(residuals / sigma) / sigma**2
     wsum = np.bincount(group, weights=w)
-    if len(wsum) <= params:
+    weighted = np.bincount(group, weights=w * residuals)
+    kept = wsum > 0  # a pose whose every row the kernel rejects (Tukey) carries nothing
+    if kept.sum() <= params:
         return 1.0
-    mean = np.bincount(group, weights=w * residuals) / wsum
-    return float(np.sum(mean**2 * wsum) / (len(wsum) - params))
+    mean = weighted[kept] / wsum[kept]
+    return float(np.sum(mean**2 * wsum[kept]) / (kept.sum() - params))

@@ -35,7 +35,8 @@ static:
   init_duration: 30.0     # s: the still period at the start of the recording (the detector's reference)
   window: 1.0             # s: centred window of the variance used to detect still samples
   multipliers: [2, 3, 4, 5, 6, 7, 8, 9, 10]  # threshold = multiplier x the variance norm of the still period;
-                          # each is tried and the one with the lowest cost per residual is kept
+                          # each is tried and the one that determines the calibration best is kept
+                          # (least det of the parameters' covariance, the poses' variance factor in it)
   min_intervals: 12       # fewer static intervals than this is refused (9 parameters to observe)
   min_duration: 1.0       # s: shorter still periods are not used
   samples_per_interval: 100  # central samples taken from each interval (null: all of them)

@@ -238,9 +238,13 @@ def accelerometer_yaml(result: accel_calibration.AccelResult, units: str) -> dic
         "noise_sigma": float(result.noise_sigma),
         "variance_factor": float(result.variance_factor),
         "threshold_multiplier": float(result.intervals.multiplier),
+        "threshold_choice": "the detection whose parameters' covariance (its poses' variance factor included) "
+                            "has the least determinant",
+        "sample_variance_factor": float(result.sample_factor),
         "sweep": [
             {"multiplier": e.multiplier, "intervals": e.intervals, "residuals": e.residuals,
-             "cost_per_residual": e.cost_per_residual, "rms": e.rms}
+             "cost_per_residual": e.cost_per_residual, "rms": e.rms, "variance_factor": e.variance_factor,
+             "log_det_covariance": e.log_det, "faces": e.faces}
             for e in result.sweep
         ],
         "solver": {"iterations": result.iterations, "converged": bool(result.converged)},

@@ -271,7 +271,7 @@ def test_cli_run_on_a_tlog_writes_results_report_and_exports(tmp_path, run_calib
     assert abs(mag["dip_deg"] - 60.0) < 3 * mag["dip_sigma_deg"]
     assert data["inputs"][0]["sha256"] and data["config"]["pipeline"] == "magnetometer"
     assert "T K (raw - b)" in data["model"]
-    for name in ("report.html", "mag_sphere.png", "mag_norm_error.png", "mag_dip.png", "ardupilot.parm", "px4.params"):
+    for name in ("report.html", "mag_sphere.svg", "mag_norm_error.svg", "mag_dip.svg", "ardupilot.parm", "px4.params"):
         assert (out / name).is_file(), name
     assert "Autopilot exports" in (out / "report.html").read_text()
 

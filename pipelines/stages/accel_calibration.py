@@ -113,6 +113,9 @@ class SweepEntry:
     residuals: int
     cost_per_residual: float | None  # None: skipped (too few intervals)
     rms: float | None
+    variance_factor: float | None = None  # the a-posteriori factor its covariance is scaled by
+    log_det: float | None = None  # log det of its parameters' covariance: the detection kept has the least
+    faces: int | None = None  # faces of the sensor (+-x, +-y, +-z) its poses put up
 
 
 @dataclass
@@ -139,6 +142,7 @@ class AccelResult(CalibratedTriad):
     kernel: RowKernel
     gravity_sigma: float = 0.0  # m/s^2, 1-sigma of the gravity value used (its part is in cov)
     gravity_source: str = ""
+    sample_factor: float = 1.0  # the per-sample residuals' variance over the noise model's (not applied)
 
     def gravity_share(self) -> np.ndarray:
         """The share of each K's variance that the gravity value's uncertainty makes."""
@@ -198,6 +202,80 @@ def gravity_covariance(theta: np.ndarray, gravity: float, sigma: float, mask: np
     return np.outer(J, J) * sigma**2
 
 
+def faces_up(force: np.ndarray, group: np.ndarray) -> int:
+    """How many of the six faces (+-x, +-y, +-z) the poses turn up: a pose's face is the axis
+    nearest its mean specific force (up: the force a still sensor reads points up)."""
+    mean = np.stack([np.bincount(group, weights=force[:, j]) for j in range(3)], axis=1)
+    axis = np.argmax(np.abs(mean), axis=1)
+    return len(set(zip(axis.tolist(), (mean[np.arange(len(mean)), axis] > 0).tolist())))
+
+
+def dropped_summary(candidates: list[tuple[float, StaticIntervals]], kept: StaticIntervals, static: Any) -> str:
+    """One line on the still periods the kept detection leaves out, and why; '' if none."""
+    short = kept.too_short
+    most = max(len(iv) for _, iv in candidates)
+    parts = []
+    if short:
+        spans = ", ".join(f"{t:.1f}" for t, _ in short[:6]) + (", ..." if len(short) > 6 else "")
+        lengths = [d for _, d in short]
+        parts.append(f"{len(short)} still period{'s' if len(short) > 1 else ''} shorter than static.min_duration = "
+                     f"{static.min_duration:g} s ({min(lengths):.2f}-{max(lengths):.2f} s, at t = {spans} s) "
+                     "not used as poses")
+    if most > len(kept):
+        parts.append(f"{most - len(kept)} more the detector finds at another threshold would leave the result less "
+                     "well determined (static.multipliers)")
+    return "; ".join(parts)
+
+
+@dataclass
+class _Candidate:
+    """One detection of the sweep, solved and assessed."""
+
+    multiplier: float
+    intervals: StaticIntervals
+    result: SolveResult
+    key: int
+    rows: np.ndarray
+    row_sigma: np.ndarray
+    theta: np.ndarray
+    variance_factor: float
+    sample_factor: float
+    cov_free: np.ndarray
+    entry: SweepEntry
+    noise_sigma: float = 0.0  # m/s^2 per sample, calibrated
+
+
+def _assess(m: float, intervals: StaticIntervals, result: SolveResult, key: int, rows: np.ndarray,
+            row_sigma: np.ndarray, ratio: float, group: np.ndarray, theta: np.ndarray, params: int, gravity: float,
+            accel: Any, kernel: RowKernel) -> _Candidate:
+    """How well a detection determines the calibration: its covariance, scaled by the a-posteriori
+    variance factor where the 99 % global test rejects the noise model; ``ratio``: the calibrated
+    noise over the ``row_sigma`` the solve used.
+
+    In ``sample`` mode the factor is the poses' means' (each pose's mean residual against
+    ``sigma / sqrt(n)``, with ``len(intervals) - params`` dof), applied wherever it exceeds 1: hand
+    tremor and vibration make single samples scatter more than the still start did, and they
+    average out within a pose only in part (a 4 Hz tremor over 1 s leaves a mean about its own
+    size); only the poses' means determine the calibration, and their scatter says how well. With
+    some 20 dof a 99 % test would pass factors up to 1.8, so the factor is not left to the test.
+    The single samples' factor is kept for the summary.
+    """
+    sigma = row_sigma * ratio
+    residuals = gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)
+    dof = len(rows) - params
+    sample_factor = 2.0 * float(np.sum(kernel.rho(residuals / sigma))) / dof if dof > 0 else 1.0
+    if accel.residual == "sample":
+        factor = max(1.0, interval_variance_factor(residuals, sigma, group, params, kernel))
+    else:
+        factor = global_test([(sample_factor, dof)])
+    cov_free = result.covariance(key) * ratio**2 * factor
+    sign, log_det = np.linalg.slogdet(cov_free)
+    entry = SweepEntry(m, len(intervals), len(rows), sample_factor,
+                       float(np.sqrt(np.mean(residuals**2))), factor, float(log_det) if sign > 0 else float("inf"),
+                       faces_up(MODEL.apply(theta, rows), group))
+    return _Candidate(m, intervals, result, key, rows, sigma, theta, factor, sample_factor, cov_free, entry)
+
+
 def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver: Any, gravity_sigma: float = 0.0,
               gravity_source: str = "") -> AccelResult:
     """Calibrate the accelerometer ``stream`` (raw readings in any units); ``gravity_sigma``: the
@@ -229,8 +307,11 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
     log.info("accelerometer: %d samples, raw units look like %s; noise %.3g m/s^2 per sample",
              stream.count, prescale.units, sigma)
 
+    auto = accel.noise_sigma == "auto"
+    kernel = RowKernel(accel.robust.kernel, accel.robust.k)
+    params = int(mask.sum())
     sweep: list[SweepEntry] = []
-    best: tuple | None = None  # (cost, multiplier, intervals, result, key, rows, theta, sigma, group)
+    best: _Candidate | None = None
     for m, intervals in candidates:
         if len(intervals) < static.min_intervals:
             sweep.append(SweepEntry(m, len(intervals), 0, None, None))
@@ -238,44 +319,42 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
             continue
         rows, row_sigma, group = _rows(x, intervals, accel.residual, static.samples_per_interval, sigma)
         result, key = _solve(rows, row_sigma, gravity, accel, solver, mask, prescale)
-        cost = 2.0 * result.final_error / len(rows)
         theta = MODEL.identity()
         theta[mask] = result.values.atVector(key)
-        rms = float(np.sqrt(np.mean((gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)) ** 2)))
-        sweep.append(SweepEntry(m, len(intervals), len(rows), cost, rms))
-        log.info("  multiplier %4.1f: %2d intervals, %5d residuals, cost/residual %.4g, rms %.3g m/s^2",
-                 m, len(intervals), len(rows), cost, rms)
-        if best is None or cost < best[0]:
-            best = (cost, m, intervals, result, key, rows, theta, row_sigma, group)
+        # noise_sigma auto is the still start's spread of |raw|; the residuals are in calibrated
+        # units, so take it again through this calibration (K is 1 +- a few %: chi-square 4 % off)
+        ratio = (float(np.std(np.linalg.norm(MODEL.apply(theta, x[: detector.init_end]), axis=1), ddof=1)) / sigma
+                 if auto else 1.0)
+        c = _assess(m, intervals, result, key, rows, row_sigma, ratio, group, theta, params, gravity, accel, kernel)
+        c.noise_sigma = sigma * ratio
+        sweep.append(c.entry)
+        log.info("  multiplier %4.1f: %2d intervals, %5d residuals, cost/residual %.4g, rms %.3g m/s^2, variance "
+                 "factor %.3g, log det %.2f", m, len(intervals), len(rows), c.entry.cost_per_residual, c.entry.rms,
+                 c.variance_factor, c.entry.log_det)
+        if best is None or c.entry.log_det < best.entry.log_det:
+            best = c
     assert best is not None
-    cost, m, intervals, result, key, rows, theta, row_sigma, group = best
-
-    params = int(mask.sum())
-    dof = len(rows) - params
-    if dof <= 0:
+    m, intervals, result, key, rows, theta = best.multiplier, best.intervals, best.result, best.key, best.rows, best.theta
+    row_sigma, variance_factor, sigma = best.row_sigma, best.variance_factor, best.noise_sigma
+    if len(rows) - params <= 0:
         raise ObservabilityError(f"{stream.path}: {len(rows)} residuals for {params} parameters")
-    # Global test of the adjustment: scale the covariance by the a-posteriori variance factor
-    # only where the residuals say, at 99%, that the noise model claimed too much.
-    tests = [(2.0 * result.final_error / dof, dof)]
-    if accel.residual == "sample":
-        residuals = gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)
-        kernel = RowKernel(accel.robust.kernel, accel.robust.k)
-        tests.append((interval_variance_factor(residuals, row_sigma, group, params, kernel), len(intervals) - params))
-    variance_factor = global_test(tests)
-    cov_free = result.covariance(key) * variance_factor
     cov = np.zeros((MODEL.size, MODEL.size))
-    cov[np.ix_(mask, mask)] = cov_free
+    cov[np.ix_(mask, mask)] = best.cov_free
     phys, phys_cov = prescale.compose(theta, cov)
     phys_cov = phys_cov + gravity_covariance(phys, gravity, gravity_sigma, mask)
     before = float(np.sqrt(np.mean((gravity - np.linalg.norm(rows, axis=1)) ** 2)))
     after = float(np.sqrt(np.mean((gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)) ** 2)))
-    log.info("accelerometer: kept multiplier %g (%d intervals); rms %.3g -> %.3g m/s^2", m, len(intervals), before, after)
-    for start, duration in intervals.too_short:
-        log.warning("accelerometer: a still period at t = %.2f s lasts %.2f s, shorter than static.min_duration = %g s: "
-                    "not used as a pose", start, duration, static.min_duration)
+    log.info("accelerometer: kept multiplier %g (%d intervals, the best determined); rms %.3g -> %.3g m/s^2",
+             m, len(intervals), before, after)
+    summary = dropped_summary(candidates, intervals, static)
+    if summary:
+        log.warning("accelerometer: %s", summary)
+    if best.sample_factor > 2.0 and variance_factor < best.sample_factor:
+        log.info("accelerometer: the residuals of single samples are %.3g x the still start's noise (tremor or "
+                 "vibration in the poses), while the poses' means agree with the noise model (factor %.3g): the "
+                 "covariance is from the poses' means", best.sample_factor, variance_factor)
     return AccelResult(
         phys, phys_cov, prescale, intervals, after, before, sigma, variance_factor, sweep,
         result.iterations, result.converged, accel.residual, gravity, detector,
-        theta[mask], mask, rows, row_sigma, RowKernel(accel.robust.kernel, accel.robust.k), gravity_sigma,
-        gravity_source,
+        theta[mask], mask, rows, row_sigma, kernel, gravity_sigma, gravity_source, best.sample_factor,
     )

@@ -127,15 +127,20 @@ def figure_norm_error(stream: Stream, result) -> Figure:
 
 
 def figure_sweep(result) -> Figure:
-    done = [e for e in result.sweep if e.cost_per_residual is not None]
+    """Each threshold multiplier's detection by how well it determines the calibration: the
+    geometric mean of its parameters' sigmas (its covariance's determinant, variance factor
+    included) over the kept detection's, which is the least."""
+    done = [e for e in result.sweep if e.log_det is not None and np.isfinite(e.log_det)]
     fig = Figure(750, 380, "detection_sweep")
     ((ax,),) = fig.grid(right=330)
-    x, cost = [e.multiplier for e in done], [e.cost_per_residual for e in done]
-    ax.line(x, cost, color=COLORS[2], width=1.5, label="cost per residual")
-    ax.dots(x, cost, color=COLORS[2], size=7)
+    n = max(int(np.sum(result.mask)), 1)
+    best = min(e.log_det for e in done)
+    x, spread = [e.multiplier for e in done], [float(np.exp((e.log_det - best) / (2 * n))) for e in done]
+    ax.line(x, spread, color=COLORS[2], width=1.5, label="sigmas over the kept")
+    ax.dots(x, spread, color=COLORS[2], size=7)
     ax.vline(result.intervals.multiplier, color=ORANGE, style="--", width=1.2, label="kept")
     ax.xlabel = "threshold multiplier [× initial statistic]"
-    ax.ylabel = "cost per residual,\nmean (r/σ)² [1]"
+    ax.ylabel = "parameters' sigmas over the kept\n(geometric mean) [1]"
     ax.ylabel_color = COLORS[2]
     counts = ax.twin()
     multipliers, intervals = [e.multiplier for e in result.sweep], [e.intervals for e in result.sweep]
@@ -221,7 +226,7 @@ def accel_report(out: Path, stream: Stream, result, reference: dict | None) -> R
             ("pose_faces.svg", "Which faces of the sensor the static poses covered: gravity's direction in the "
                                "body frame in each pose"),
             ("static_intervals.svg", "Static intervals over the raw signal, and the detector statistic"),
-            ("detection_sweep.svg", "Cost per residual for each threshold multiplier of the detector"),
+            ("detection_sweep.svg", "How well each threshold multiplier's detection determines the calibration: the geometric mean of the parameters' sigmas over the kept detection's"),
         ],
     )
 
