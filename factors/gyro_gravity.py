@@ -18,8 +18,9 @@ class GyroGravityFactor(Factor):
 
     ``r_p = (R(q_p)^T u_i - u_{i+1}) / sigma_p`` where ``q_p`` integrates the calibrated rate
     ``w = T_g K_g (raw - b_g)`` from the end of static interval i to the start of interval i+1
-    (RK4 on ``q' = 1/2 q (x) (0, w)``, Hamilton), and ``u_i`` is the direction of the calibrated
-    accelerometer's mean over interval i. Tedaldi, Pretto, Menegatti, ICRA 2014, Sec. IV-C, eq. 18.
+    (RK4 on ``q' = 1/2 q (x) (0, w)``, Hamilton, each step's middle rate from the cubic through
+    four samples), and ``u_i`` is the direction of the calibrated accelerometer's mean over
+    interval i. Tedaldi, Pretto, Menegatti, ICRA 2014, Sec. IV-C, eq. 18.
 
     Pair p joins poses ``first[p]`` and ``first[p] + 1`` (pairs that were dropped leave holes).
     Sequential form: the ``u_i`` are fixed (from the accelerometer stage) and the factor has one

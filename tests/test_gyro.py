@@ -70,6 +70,47 @@ def test_rk4_integrates_known_rotations():
     assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
 
 
+def _rk4_linear_rate(t: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """RK4 with the rate linear between samples (the midpoint the mean of the ends), in Python:
+    what the integrator did before its midpoint came from the cubic through four samples."""
+    from calibgraph.rotation import quat_to_matrix
+
+    def kin(q, v):  # q' = 1/2 q (x) (0, v)
+        a, b = q, np.concatenate([[0.0], v])
+        return 0.5 * np.array([a[0] * b[0] - a[1:] @ b[1:], *(a[0] * b[1:] + b[0] * a[1:] + np.cross(a[1:], b[1:]))])
+
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for k in range(len(t) - 1):
+        h, w0, w1 = t[k + 1] - t[k], w[k], w[k + 1]
+        wm = 0.5 * (w0 + w1)
+        k1 = kin(q, w0)
+        k2 = kin(q + 0.5 * h * k1, wm)
+        k3 = kin(q + 0.5 * h * k2, wm)
+        k4 = kin(q + h * k3, w1)
+        q = q + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        q /= np.linalg.norm(q)
+    return quat_to_matrix(q)
+
+
+def test_integration_of_a_fast_turn_about_a_swinging_axis_at_100_hz():
+    """A 0.5 s turn of 300+ deg/s whose axis swings (the simulator's motion, its rate taken from
+    the exact orientation): the cubic midpoint integrates it 250x closer to the truth (4e-6 rad
+    against 1e-3 rad) than the linear rate, which biased the 100 Hz session below's K by 5.6 sigma."""
+    from calibgraph.rotation import log_so3, quat_to_matrix
+    from calibgraph.simulation.motion import draw_motion
+
+    motion = draw_motion(np.random.default_rng(3), 1.0, 2, (1.0, 1.0), (0.5, 0.5), wobble=0.3)
+    t = np.arange(1.0 - 0.03, 1.5 + 0.035, 0.01)  # the turn, and three samples either side
+    w = motion.body_rate(t)
+    assert np.degrees(np.linalg.norm(w, axis=1)).max() > 300.0
+    true = motion.orientation(t[:1])[0].T @ motion.orientation(t[-1:])[0]
+    model = TriadModel("general")
+    cubic = quat_to_matrix(_core.integrate_attitude(t, w, model.identity(), model.basis)[-1])
+    linear = _rk4_linear_rate(t, w)
+    err_cubic, err_linear = np.linalg.norm(log_so3(true.T @ cubic)), np.linalg.norm(log_so3(true.T @ linear))
+    assert err_linear > 1e-4 and err_cubic < err_linear / 100.0, (err_cubic, err_linear)
+
+
 def test_joint_factor_jacobian_over_the_accelerometer():
     gm, am = TriadModel("general"), TriadModel("upper")
     n = 300
@@ -145,11 +186,11 @@ def test_chi_square_spread_over_50_seeds(joint):
     assert abs(total - dof) < 3.5 * np.sqrt(2 * dof), total
 
 
-@pytest.mark.parametrize("rate_hz, wobble", [(100.0, 0.0), (1000.0, 0.0), (200.0, 0.3), (1000.0, 0.3)])
+@pytest.mark.parametrize("rate_hz, wobble", [(100.0, 0.0), (1000.0, 0.0), (100.0, 0.3), (1000.0, 0.3)])
 def test_fast_motion_at_100_hz_and_1_khz(rate_hz, wobble):
-    """Turns of 0.5-0.7 s (over 300 deg/s). The integrator takes the rate as linear between samples
-    (Tedaldi et al.): exact for turns about a fixed axis at 100 Hz; about changing axes (wobble)
-    it needs 200 Hz (the limit is stated in docs/imu.md and pinned by the next test)."""
+    """Turns of 0.5-0.7 s (over 300 deg/s), about a fixed axis or one that swings (wobble): within
+    3 sigma at 100 Hz too, since each step's middle rate comes from the cubic through four
+    samples (with the rate linear between samples the 100 Hz swinging case was 5.6 sigma off)."""
     sim, s = _session(7, rate_hz=rate_hz, poses=18, motion_duration=(0.5, 0.7), static_duration=(2.0, 2.5),
                       realism={"turn_wobble": wobble})
     assert s.truth["max_rate_deg_s"] >= 300.0
@@ -157,18 +198,6 @@ def test_fast_motion_at_100_hz_and_1_khz(rate_hz, wobble):
     _, tg = _truth(sim, s)
     z = (rg.theta - tg) / rg.sigma
     assert np.all(np.abs(z) < 3.0), dict(zip(gyr.MODEL.names, z.round(2)))
-
-
-def test_fast_turns_about_changing_axes_at_100_hz_bias_the_scale():
-    """The limit of the rate-linear integration: at 100 Hz, turns of 300+ deg/s whose axis swings
-    bias K beyond its sigma while the pair residuals stay at their noise (no variance factor says
-    so). If this starts to fail, the integrator got better: update docs/imu.md."""
-    sim, s = _session(7, rate_hz=100.0, poses=18, motion_duration=(0.5, 0.7), static_duration=(2.0, 2.5),
-                      realism={"turn_wobble": 0.3})
-    ra, rg = _calibrate(sim, s)
-    _, tg = _truth(sim, s)
-    z = (rg.theta - tg) / rg.sigma
-    assert np.max(np.abs(z)) > 3.0 and rg.variance_factor < 1.5
 
 
 def test_xsens_gyro_scales_and_direction_error():

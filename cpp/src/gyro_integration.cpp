@@ -69,10 +69,9 @@ Calibration<S> calibration(const S* theta, const double* basis, std::size_t m) {
   return cal;
 }
 
-// One RK4 step over [t_k, t_k + h] with the rate linear from w0 to w1.
+// One RK4 step over [t_k, t_k + h] with the rate w0 at its start, wm at its middle and w1 at its end.
 template <typename S>
-Quat<S> rk4_step(const Quat<S>& q, const Vec3<S>& w0, const Vec3<S>& w1, double h) {
-  const Vec3<S> wm = (w0 + w1) * S(0.5);
+Quat<S> rk4_step(const Quat<S>& q, const Vec3<S>& w0, const Vec3<S>& wm, const Vec3<S>& w1, double h) {
   const S hs(h);
   const Quat<S> k1 = kinematics<S>(q, w0);
   const Quat<S> k2 = kinematics<S>(q + k1 * (hs * S(0.5)), wm);
@@ -84,28 +83,50 @@ Quat<S> rk4_step(const Quat<S>& q, const Vec3<S>& w0, const Vec3<S>& w1, double 
   return next / norm;
 }
 
+// The rate at the middle of [t_k, t_{k+1}]: the cubic through the samples k - 1 .. k + 2 where
+// they exist (Lagrange weights on the samples' own times), else the mean of the two ends. The
+// linear rate (Tedaldi et al.) leaves an error of h^2 w'' / 8 at the middle, which for fast turns
+// about a swinging axis at 100 Hz biased the scales beyond their sigma; the cubic's is O(h^4).
 template <typename S>
-Quat<S> integrate(const double* t, const double* raw, std::int64_t begin, std::int64_t end, const Calibration<S>& cal) {
+Vec3<S> mid_rate(const double* t, const double* raw, std::int64_t k, std::int64_t n, const Calibration<S>& cal,
+                 const Vec3<S>& w0, const Vec3<S>& w1) {
+  if (k < 1 || k + 2 >= n) return (w0 + w1) * S(0.5);
+  const double x = 0.5 * (t[k] + t[k + 1]);
+  const double tt[4] = {t[k - 1], t[k], t[k + 1], t[k + 2]};
+  Vec3<S> out = Vec3<S>::Zero();
+  for (int j = 0; j < 4; ++j) {
+    double c = 1.0;
+    for (int i = 0; i < 4; ++i)
+      if (i != j) c *= (x - tt[i]) / (tt[j] - tt[i]);
+    const Vec3<S> w = j == 1 ? w0 : j == 2 ? w1 : cal.rate(raw + 3 * (k - 1 + j));
+    out += w * S(c);
+  }
+  return out;
+}
+
+template <typename S>
+Quat<S> integrate(const double* t, const double* raw, std::int64_t n, std::int64_t begin, std::int64_t end,
+                  const Calibration<S>& cal) {
   Quat<S> q(S(1), S(0), S(0), S(0));
   Vec3<S> w0 = cal.rate(raw + 3 * begin);
   for (std::int64_t k = begin; k < end; ++k) {
     const Vec3<S> w1 = cal.rate(raw + 3 * (k + 1));
-    q = rk4_step<S>(q, w0, w1, t[k + 1] - t[k]);
+    q = rk4_step<S>(q, w0, mid_rate<S>(t, raw, k, n, cal, w0, w1), w1, t[k + 1] - t[k]);
     w0 = w1;
   }
   return q;
 }
 
 template <int N>
-void pair_jacobians(const double* t, const double* raw, const std::int64_t* begin, const std::int64_t* end,
-                    std::size_t pairs, const double* u0, const double* u1, const double* theta,
+void pair_jacobians(const double* t, const double* raw, std::int64_t n, const std::int64_t* begin,
+                    const std::int64_t* end, std::size_t pairs, const double* u0, const double* u1, const double* theta,
                     const double* basis, std::size_t m, double* r, double* jac, double* rot) {
   using D = Dual<N>;
   D th[N];
   for (int k = 0; k < N; ++k) th[k] = D(theta[k], N, k);
   const Calibration<D> cal = calibration<D>(th, basis, m);
   for (std::size_t p = 0; p < pairs; ++p) {
-    const Mat3<D> R = rotation<D>(integrate<D>(t, raw, begin[p], end[p], cal));
+    const Mat3<D> R = rotation<D>(integrate<D>(t, raw, n, begin[p], end[p], cal));
     for (int i = 0; i < 3; ++i) {
       D acc(-u1[3 * p + i]);
       for (int j = 0; j < 3; ++j) acc += R(j, i) * u0[3 * p + j];  // (R^T u0)_i
@@ -121,7 +142,7 @@ void pair_jacobians(const double* t, const double* raw, const std::int64_t* begi
 
 namespace {
 
-void serial_pair_residuals(const double* t, const double* raw, const std::int64_t* begin,
+void serial_pair_residuals(const double* t, const double* raw, std::int64_t n, const std::int64_t* begin,
                            const std::int64_t* end, std::size_t pairs, const double* u0, const double* u1,
                            const double* theta, const double* basis, std::size_t m, double* r, double* jac,
                            double* rot) {
@@ -129,7 +150,7 @@ void serial_pair_residuals(const double* t, const double* raw, const std::int64_
   if (jac == nullptr) {
     const Calibration<double> cal = calibration<double>(theta, basis, m);
     for (std::size_t p = 0; p < pairs; ++p) {
-      const Mat3<double> R = rotation<double>(integrate<double>(t, raw, begin[p], end[p], cal));
+      const Mat3<double> R = rotation<double>(integrate<double>(t, raw, n, begin[p], end[p], cal));
       const Vec3<double> a(u0[3 * p], u0[3 * p + 1], u0[3 * p + 2]);
       const Vec3<double> res = R.transpose() * a - Vec3<double>(u1[3 * p], u1[3 * p + 1], u1[3 * p + 2]);
       for (int i = 0; i < 3; ++i) r[3 * p + i] = res[i];
@@ -139,18 +160,19 @@ void serial_pair_residuals(const double* t, const double* raw, const std::int64_
     return;
   }
   if (np == 12) {
-    pair_jacobians<12>(t, raw, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
+    pair_jacobians<12>(t, raw, n, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
   } else {
-    pair_jacobians<9>(t, raw, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
+    pair_jacobians<9>(t, raw, n, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
   }
 }
 
 }  // namespace
 
-void gyro_pair_residuals(const double* t, const double* raw, const std::int64_t* begin, const std::int64_t* end,
-                         std::size_t pairs, const double* u0, const double* u1, const double* theta,
+void gyro_pair_residuals(const double* t, const double* raw, std::size_t samples, const std::int64_t* begin,
+                         const std::int64_t* end, std::size_t pairs, const double* u0, const double* u1, const double* theta,
                          const double* basis, std::size_t m, double* r, double* jac, double* rot) {
   // Pairs are independent: split them over the cores, by integration steps, when there is enough work.
+  const auto n = static_cast<std::int64_t>(samples);
   std::int64_t steps = 0;
   for (std::size_t p = 0; p < pairs; ++p) steps += end[p] - begin[p];
   const unsigned cores = std::max(1u, std::min(4u, std::thread::hardware_concurrency()));
@@ -158,7 +180,7 @@ void gyro_pair_residuals(const double* t, const double* raw, const std::int64_t*
   const unsigned workers = static_cast<unsigned>(
       std::max<std::int64_t>(1, std::min<std::int64_t>(cores, steps / per_step_work)));
   if (workers <= 1 || pairs < 2) {
-    serial_pair_residuals(t, raw, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
+    serial_pair_residuals(t, raw, n, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
     return;
   }
   const std::size_t np = m + 6;
@@ -171,7 +193,7 @@ void gyro_pair_residuals(const double* t, const double* raw, const std::int64_t*
     while (last < pairs && (done < target || last == first)) done += end[last] - begin[last], ++last;
     if (w + 1 == workers) last = pairs;
     const std::size_t count = last - first;
-    threads.emplace_back(serial_pair_residuals, t, raw, begin + first, end + first, count, u0 + 3 * first,
+    threads.emplace_back(serial_pair_residuals, t, raw, n, begin + first, end + first, count, u0 + 3 * first,
                          u1 + 3 * first, theta, basis, m, r + 3 * first,
                          jac != nullptr ? jac + 3 * np * first : nullptr, rot != nullptr ? rot + 9 * first : nullptr);
     first = last;
@@ -185,9 +207,10 @@ void integrate_attitude(const double* t, const double* raw, std::size_t n, const
   Quat<double> q(1.0, 0.0, 0.0, 0.0);
   Vec3<double> w0 = cal.rate(raw);
   for (int i = 0; i < 4; ++i) q_out[i] = q[i];
-  for (std::size_t k = 0; k + 1 < n; ++k) {
+  const auto count = static_cast<std::int64_t>(n);
+  for (std::int64_t k = 0; k + 1 < count; ++k) {
     const Vec3<double> w1 = cal.rate(raw + 3 * (k + 1));
-    q = rk4_step<double>(q, w0, w1, t[k + 1] - t[k]);
+    q = rk4_step<double>(q, w0, mid_rate<double>(t, raw, k, count, cal, w0, w1), w1, t[k + 1] - t[k]);
     w0 = w1;
     for (int i = 0; i < 4; ++i) q_out[4 * (k + 1) + i] = q[i];
   }

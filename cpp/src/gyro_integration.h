@@ -7,7 +7,8 @@
 //
 //     q' = 1/2 q (x) (0, w),   q(0) = identity,
 //
-// w linear between samples, dt from the timestamps, q renormalised after each step. q rotates
+// w at each step's middle from the cubic through the four samples around it (linear at the ends
+// of the recording), dt from the timestamps, q renormalised after each step. q rotates
 // vectors from the body at the end of the gap to the body at its start, so gravity seen in pose
 // i+1 is predicted as R(q)^T u_i, and the residual of the pair is
 //
@@ -22,11 +23,11 @@
 
 namespace calibgraph {
 
-// t: N; raw: N x 3; begin, end: P sample indices (begin < end); u0, u1: P x 3 unit vectors;
+// t: N (samples); raw: N x 3; begin, end: P sample indices (begin < end); u0, u1: P x 3 unit vectors;
 // theta: m + 6; basis: m x 3 x 3. Out: r: P x 3; jac: P x 3 x (m + 6) or nullptr;
 // rot: P x 3 x 3 (R(q), row-major) or nullptr. m + 6 <= 12.
-void gyro_pair_residuals(const double* t, const double* raw, const std::int64_t* begin, const std::int64_t* end,
-                         std::size_t pairs, const double* u0, const double* u1, const double* theta,
+void gyro_pair_residuals(const double* t, const double* raw, std::size_t samples, const std::int64_t* begin,
+                         const std::int64_t* end, std::size_t pairs, const double* u0, const double* u1, const double* theta,
                          const double* basis, std::size_t m, double* r, double* jac, double* rot);
 
 // Integrated quaternions [w, x, y, z] of every sample from the first: N x 4 (for plots).

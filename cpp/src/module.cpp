@@ -166,7 +166,7 @@ NB_MODULE(_core, mod) {
         if (!jacobian) {
           {
             nb::gil_scoped_release release;
-            calibgraph::gyro_pair_residuals(t.data(), raw.data(), begin.data(), end.data(), pairs, u0.data(),
+            calibgraph::gyro_pair_residuals(t.data(), raw.data(), n, begin.data(), end.data(), pairs, u0.data(),
                                             u1.data(), theta.data(), basis.data(), m, r.data(), nullptr,
                                             rot.data());
           }
@@ -175,7 +175,7 @@ NB_MODULE(_core, mod) {
         Out3 jac = new_out3(pairs, 3, m + 6);
         {
           nb::gil_scoped_release release;
-          calibgraph::gyro_pair_residuals(t.data(), raw.data(), begin.data(), end.data(), pairs, u0.data(),
+          calibgraph::gyro_pair_residuals(t.data(), raw.data(), n, begin.data(), end.data(), pairs, u0.data(),
                                           u1.data(), theta.data(), basis.data(), m, r.data(), jac.data(),
                                           rot.data());
         }
