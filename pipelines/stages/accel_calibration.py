@@ -24,7 +24,7 @@ from calibgraph.dataset import Stream
 from calibgraph.errors import ConfigError, ObservabilityError
 from calibgraph.factors import Binding, get_factor
 from calibgraph.factors.robust import RowKernel
-from calibgraph.statistics import global_test, interval_variance_factor
+from calibgraph.statistics import chi2_quantile, global_test, interval_variance_factor
 from calibgraph.factors.triad_norm import TriadNormFactor
 from calibgraph.graph import Graph
 from calibgraph.solver import SolveResult
@@ -114,7 +114,7 @@ class SweepEntry:
     cost_per_residual: float | None  # None: skipped (too few intervals)
     rms: float | None
     variance_factor: float | None = None  # the a-posteriori factor its covariance is scaled by
-    log_det: float | None = None  # log det of its parameters' covariance: the detection kept has the least
+    log_det: float | None = None  # log det of its covariance at the factor the 99 % test gives: the least is kept
     faces: int | None = None  # faces of the sensor (+-x, +-y, +-z) its poses put up
 
 
@@ -218,9 +218,9 @@ def dropped_summary(candidates: list[tuple[float, StaticIntervals]], kept: Stati
     if short:
         spans = ", ".join(f"{t:.1f}" for t, _ in short[:6]) + (", ..." if len(short) > 6 else "")
         lengths = [d for _, d in short]
+        span = f"{min(lengths):.2f}-{max(lengths):.2f} s" if len(short) > 1 else f"{lengths[0]:.2f} s"
         parts.append(f"{len(short)} still period{'s' if len(short) > 1 else ''} shorter than static.min_duration = "
-                     f"{static.min_duration:g} s ({min(lengths):.2f}-{max(lengths):.2f} s, at t = {spans} s) "
-                     "not used as poses")
+                     f"{static.min_duration:g} s ({span}, at t = {spans} s) not used as poses")
     if most > len(kept):
         parts.append(f"{most - len(kept)} more the detector finds at another threshold would leave the result less "
                      "well determined (static.multipliers)")
@@ -243,6 +243,23 @@ class _Candidate:
     cov_free: np.ndarray
     entry: SweepEntry
     noise_sigma: float = 0.0  # m/s^2 per sample, calibrated
+    poses_factor: float = 1.0  # the poses' means' variance factor, as estimated
+    poses_dof: int = 0
+    cov_unscaled: np.ndarray | None = None
+
+
+def choose(done: list[_Candidate]) -> _Candidate:
+    """The detection that determines the calibration best: the least log det of its covariance,
+    each at a common variance factor (the least any detection shows) unless the 99 % test says
+    its own is larger (it took in motion, say). Estimated from some 20 dof, the factor scatters by
+    +-30 %: comparing the estimates themselves would prefer a detection whose factor came out
+    low by chance (or one with fewer poses, whose test is laxer) over one with more poses."""
+    common = max(1.0, min(c.poses_factor for c in done))
+    for c in done:
+        own = c.poses_factor * c.poses_dof > chi2_quantile(0.99, c.poses_dof) * common if c.poses_dof > 0 else False
+        sign, log_det = np.linalg.slogdet(c.cov_unscaled * (max(1.0, c.poses_factor) if own else common))
+        c.entry.log_det = float(log_det) if sign > 0 else float("inf")
+    return min(done, key=lambda c: c.entry.log_det)
 
 
 def _assess(m: float, intervals: StaticIntervals, result: SolveResult, key: int, rows: np.ndarray,
@@ -265,15 +282,16 @@ def _assess(m: float, intervals: StaticIntervals, result: SolveResult, key: int,
     dof = len(rows) - params
     sample_factor = 2.0 * float(np.sum(kernel.rho(residuals / sigma))) / dof if dof > 0 else 1.0
     if accel.residual == "sample":
-        factor = max(1.0, interval_variance_factor(residuals, sigma, group, params, kernel))
-    else:
-        factor = global_test([(sample_factor, dof)])
-    cov_free = result.covariance(key) * ratio**2 * factor
-    sign, log_det = np.linalg.slogdet(cov_free)
-    entry = SweepEntry(m, len(intervals), len(rows), sample_factor,
-                       float(np.sqrt(np.mean(residuals**2))), factor, float(log_det) if sign > 0 else float("inf"),
-                       faces_up(MODEL.apply(theta, rows), group))
-    return _Candidate(m, intervals, result, key, rows, sigma, theta, factor, sample_factor, cov_free, entry)
+        poses, poses_dof = interval_variance_factor(residuals, sigma, group, params, kernel), len(intervals) - params
+    else:  # the rows are the poses' means
+        poses, poses_dof = sample_factor, dof
+    factor = max(1.0, poses)
+    cov = result.covariance(key) * ratio**2
+    cov_free = cov * factor
+    entry = SweepEntry(m, len(intervals), len(rows), sample_factor, float(np.sqrt(np.mean(residuals**2))), factor,
+                       None, faces_up(MODEL.apply(theta, rows), group))
+    return _Candidate(m, intervals, result, key, rows, sigma, theta, factor, sample_factor, cov_free, entry,
+                      poses_factor=poses, poses_dof=poses_dof, cov_unscaled=cov)
 
 
 def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver: Any, gravity_sigma: float = 0.0,
@@ -311,11 +329,10 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
     kernel = RowKernel(accel.robust.kernel, accel.robust.k)
     params = int(mask.sum())
     sweep: list[SweepEntry] = []
-    best: _Candidate | None = None
+    done: list[_Candidate] = []
     for m, intervals in candidates:
         if len(intervals) < static.min_intervals:
             sweep.append(SweepEntry(m, len(intervals), 0, None, None))
-            log.info("  multiplier %4.1f: %2d intervals, too few", m, len(intervals))
             continue
         rows, row_sigma, group = _rows(x, intervals, accel.residual, static.samples_per_interval, sigma)
         result, key = _solve(rows, row_sigma, gravity, accel, solver, mask, prescale)
@@ -328,12 +345,15 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
         c = _assess(m, intervals, result, key, rows, row_sigma, ratio, group, theta, params, gravity, accel, kernel)
         c.noise_sigma = sigma * ratio
         sweep.append(c.entry)
-        log.info("  multiplier %4.1f: %2d intervals, %5d residuals, cost/residual %.4g, rms %.3g m/s^2, variance "
-                 "factor %.3g, log det %.2f", m, len(intervals), len(rows), c.entry.cost_per_residual, c.entry.rms,
-                 c.variance_factor, c.entry.log_det)
-        if best is None or c.entry.log_det < best.entry.log_det:
-            best = c
-    assert best is not None
+        done.append(c)
+    best = choose(done)
+    for e in sweep:
+        if e.log_det is None:
+            log.info("  multiplier %4.1f: %2d intervals, too few", e.multiplier, e.intervals)
+        else:
+            log.info("  multiplier %4.1f: %2d intervals, %5d residuals, cost/residual %.4g, rms %.3g m/s^2, variance "
+                     "factor %.3g, log det %.2f", e.multiplier, e.intervals, e.residuals, e.cost_per_residual, e.rms,
+                     e.variance_factor, e.log_det)
     m, intervals, result, key, rows, theta = best.multiplier, best.intervals, best.result, best.key, best.rows, best.theta
     row_sigma, variance_factor, sigma = best.row_sigma, best.variance_factor, best.noise_sigma
     if len(rows) - params <= 0:
