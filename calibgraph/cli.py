@@ -43,7 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("config", nargs="?", default="simulate_imu",
                      help="simulation config (default: simulate_imu; also simulate_mag, simulate_flight = flight)")
     sim.add_argument("--out", "-o", required=True, type=Path,
-                     help="folder for the session and its truth: simulate_imu writes session.tlog, session.txt; "
+                     help="folder for the session and its truth: simulate_imu writes session.tlog, session.txt "
+                          "(accel.txt, gyro.txt for sensors on their own clocks); "
                           "simulate_mag mag.txt; flight session.tlog, session.bag (session.bin), truth.csv; each "
                           "truth.yaml. The command to run on it is printed last")
     sim.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
@@ -146,10 +147,26 @@ def _cmd_simulate(args) -> int:
         if table is not None:
             print(f"next: calibgraph run magnetometer --input {table} --out {args.out}-out")
     else:
-        session = next((f for f in files if f.name == "session.txt"), None)
-        if session is not None:
-            print(f"next: calibgraph run imu_intrinsics --input {session} --out {args.out}-out")
+        print(f"next: {imu_next_command(files, args.out)}")
     return 0
+
+
+def imu_next_command(files: list, out) -> str:
+    """The ``calibgraph run imu_intrinsics`` line for a simulated IMU session's files: its table
+    (or tables, one per sensor on its own clock, else the tlog) and its still start."""
+    import yaml
+
+    names = {Path(f).name: f for f in files}
+    if "session.txt" in names:
+        inputs = f"--input {names['session.txt']}"
+    elif "accel.txt" in names:
+        inputs = f"--input accel={names['accel.txt']} --input gyro={names['gyro.txt']}"
+    else:
+        inputs = f"--input {names['session.tlog']}"
+    truth = yaml.safe_load(Path(names["truth.yaml"]).read_text(encoding="utf-8"))
+    still = float(truth["config"]["init_duration"])
+    extra = "" if still == 30.0 else f" --set static.init_duration={still:g}"
+    return f"calibgraph run imu_intrinsics {inputs}{extra} --out {out}-out"
 
 
 def _cmd_factors(args) -> int:

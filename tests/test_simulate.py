@@ -60,12 +60,17 @@ def test_crop_keeps_the_asked_span():
     assert any("input.start" in n for n in ds.notes)
 
 
-@pytest.mark.parametrize("config", ["simulate_imu", "simulate_mag"])
-def test_simulate_prints_the_command_to_run_next_and_it_runs(run_calibgraph, tmp_path, config):
-    """`calibgraph simulate` ends with the `calibgraph run` line for what it wrote; that line works."""
+@pytest.mark.parametrize("config, sets", [
+    ("simulate_imu", []), ("simulate_mag", []),
+    ("simulate_imu", ["gyroscope.rate_hz=200", "gyroscope.phase_s=0.0013", "init_duration=15", "poses=20"]),
+], ids=["imu", "mag", "imu_own_clocks"])
+def test_simulate_prints_the_command_to_run_next_and_it_runs(run_calibgraph, tmp_path, config, sets):
+    """`calibgraph simulate` ends with the `calibgraph run` line for what it wrote (sensors on their
+    own clocks: a table each; a still start of its own length: static.init_duration); that line works."""
     import shlex
 
-    done = run_calibgraph(["simulate", config, "--out", str(tmp_path / "sim"), "--set", "seed=3"], tmp_path)
+    sets = [x for kv in sets for x in ("--set", kv)]
+    done = run_calibgraph(["simulate", config, "--out", str(tmp_path / "sim"), "--set", "seed=3", *sets], tmp_path)
     assert done.returncode == 0, done.stderr
     last = done.stdout.strip().splitlines()[-1]
     assert last.startswith("next: calibgraph run ")

@@ -304,6 +304,10 @@ def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static,
     phys, phys_cov = prescale.compose(theta, cov)
     log.info("gyroscope: %d pairs; gravity-direction error RMS %.3f -> %.3f deg", len(pairs.begin),
              np.sqrt(np.mean(before**2)), np.sqrt(np.mean(after**2)))
+    if variance_factor > 1.0:
+        log.info("gyroscope: the residuals are %.1fx the noise model's (in-pose tremor, a bias that drifts, or what "
+                 "the model leaves out: g-sensitivity, scale nonlinearity): the sigmas are scaled by it",
+                 np.sqrt(variance_factor))
     return GyroResult(
         phys, phys_cov, prescale, pairs, before, after, noise, variance_factor, result.iterations, result.converged,
         state, mask,
