@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <thread>
+#include <type_traits>
 #include <vector>
 #include <unsupported/Eigen/AutoDiff>
 
@@ -83,38 +84,48 @@ Quat<S> rk4_step(const Quat<S>& q, const Vec3<S>& w0, const Vec3<S>& wm, const V
   return next / norm;
 }
 
-// The rate at the middle of [t_k, t_{k+1}]: the cubic through the samples k - 1 .. k + 2 where
-// they exist (Lagrange weights on the samples' own times), else the mean of the two ends. The
-// linear rate (Tedaldi et al.) leaves an error of h^2 w'' / 8 at the middle, which for fast turns
-// about a swinging axis at 100 Hz biased the scales beyond their sigma; the cubic's is O(h^4).
+// The rate at the middle of [t_k, t_{k+1}] from the rates w[0..3] at samples k - 1 .. k + 2: the
+// cubic through them (Lagrange weights on the samples' own times), or the mean of w[1] and w[2]
+// where the recording has no sample k - 1 or k + 2. The linear rate (Tedaldi et al.) leaves an
+// error of h^2 w'' / 8 at the middle, which for fast turns about a swinging axis at 100 Hz biased
+// the scales beyond their sigma; the cubic's is O(h^4).
 template <typename S>
-Vec3<S> mid_rate(const double* t, const double* raw, std::int64_t k, std::int64_t n, const Calibration<S>& cal,
-                 const Vec3<S>& w0, const Vec3<S>& w1) {
-  if (k < 1 || k + 2 >= n) return (w0 + w1) * S(0.5);
+Vec3<S> mid_rate(const double* t, std::int64_t k, std::int64_t n, const Vec3<S> (&w)[4]) {
+  if (k < 1 || k + 2 >= n) return (w[1] + w[2]) * S(0.5);
   const double x = 0.5 * (t[k] + t[k + 1]);
-  const double tt[4] = {t[k - 1], t[k], t[k + 1], t[k + 2]};
   Vec3<S> out = Vec3<S>::Zero();
   for (int j = 0; j < 4; ++j) {
     double c = 1.0;
     for (int i = 0; i < 4; ++i)
-      if (i != j) c *= (x - tt[i]) / (tt[j] - tt[i]);
-    const Vec3<S> w = j == 1 ? w0 : j == 2 ? w1 : cal.rate(raw + 3 * (k - 1 + j));
-    out += w * S(c);
+      if (i != j) c *= (x - t[k - 1 + i]) / (t[k - 1 + j] - t[k - 1 + i]);
+    out += w[j] * S(c);
   }
   return out;
+}
+
+// Integrate the calibrated rate of samples [first, last] of a recording of n samples, each
+// sample's rate computed once (a window of four slides along).
+template <typename S>
+Quat<S> integrate_span(const double* t, const double* raw, std::int64_t n, std::int64_t first, std::int64_t last,
+                       const Calibration<S>& cal, double* q_out = nullptr) {
+  Quat<S> q(S(1), S(0), S(0), S(0));
+  auto rate = [&](std::int64_t k) { return k >= 0 && k < n ? cal.rate(raw + 3 * k) : Vec3<S>(Vec3<S>::Zero()); };
+  Vec3<S> w[4] = {rate(first - 1), rate(first), rate(first + 1), rate(first + 2)};
+  for (std::int64_t k = first; k < last; ++k) {
+    q = rk4_step<S>(q, w[1], mid_rate<S>(t, k, n, w), w[2], t[k + 1] - t[k]);
+    if constexpr (std::is_same_v<S, double>) {
+      if (q_out != nullptr)
+        for (int i = 0; i < 4; ++i) q_out[4 * (k + 1 - first) + i] = q[i];
+    }
+    w[0] = w[1], w[1] = w[2], w[2] = w[3], w[3] = rate(k + 3);
+  }
+  return q;
 }
 
 template <typename S>
 Quat<S> integrate(const double* t, const double* raw, std::int64_t n, std::int64_t begin, std::int64_t end,
                   const Calibration<S>& cal) {
-  Quat<S> q(S(1), S(0), S(0), S(0));
-  Vec3<S> w0 = cal.rate(raw + 3 * begin);
-  for (std::int64_t k = begin; k < end; ++k) {
-    const Vec3<S> w1 = cal.rate(raw + 3 * (k + 1));
-    q = rk4_step<S>(q, w0, mid_rate<S>(t, raw, k, n, cal, w0, w1), w1, t[k + 1] - t[k]);
-    w0 = w1;
-  }
-  return q;
+  return integrate_span<S>(t, raw, n, begin, end, cal);
 }
 
 template <int N>
@@ -204,15 +215,10 @@ void gyro_pair_residuals(const double* t, const double* raw, std::size_t samples
 void integrate_attitude(const double* t, const double* raw, std::size_t n, const double* theta,
                         const double* basis, std::size_t m, double* q_out) {
   const Calibration<double> cal = calibration<double>(theta, basis, m);
-  Quat<double> q(1.0, 0.0, 0.0, 0.0);
-  Vec3<double> w0 = cal.rate(raw);
-  for (int i = 0; i < 4; ++i) q_out[i] = q[i];
-  const auto count = static_cast<std::int64_t>(n);
-  for (std::int64_t k = 0; k + 1 < count; ++k) {
-    const Vec3<double> w1 = cal.rate(raw + 3 * (k + 1));
-    q = rk4_step<double>(q, w0, mid_rate<double>(t, raw, k, count, cal, w0, w1), w1, t[k + 1] - t[k]);
-    w0 = w1;
-    for (int i = 0; i < 4; ++i) q_out[4 * (k + 1) + i] = q[i];
+  q_out[0] = 1.0, q_out[1] = q_out[2] = q_out[3] = 0.0;
+  if (n > 1) {
+    const auto count = static_cast<std::int64_t>(n);
+    integrate_span<double>(t, raw, count, 0, count - 1, cal, q_out);
   }
 }
 
