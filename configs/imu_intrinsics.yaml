@@ -59,6 +59,9 @@ gyroscope:
   calibrate: auto         # auto: when a gyroscope is among the inputs; true: required; false: skip
   bias: estimate          # estimate: in the solve, from the zero rate of every still pose;
                           # init_mean: held at the mean of the initial still period (as imu_tk)
+  in_pose_motion: auto    # carry the poses' own motion (a hand's tremor) through the pose pairs, which
+                          # then integrate from all of one pose to all of the next; auto: where the
+                          # poses' rate spreads more than 1.5x the still start's; true; false
   noise_sigma: auto       # rad/s per sample; auto: from --prior noise=DIR/calibration.yaml where given
                           # (as the accelerometer's), else the spread over the initial still period
   free: [T, K, b]         # T general with unit diagonal (6), K diagonal (3), b (3)

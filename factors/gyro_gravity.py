@@ -22,6 +22,13 @@ class GyroGravityFactor(Factor):
     four samples), and ``u_i`` is the direction of the calibrated accelerometer's mean over
     interval i. Tedaldi, Pretto, Menegatti, ICRA 2014, Sec. IV-C, eq. 18.
 
+    Poses held by hand move within themselves (tremor), so their orientation at the gap's ends is
+    not the one their mean direction belongs to. Given the poses' spans (``span_first[p]`` ..
+    ``begin[p]`` and ``end[p]`` .. ``span_last[p]``), ``R(q_p)^T`` becomes the map between the mean
+    directions: integrating from ``span_first`` (``Q_k = R(span_first -> k)``),
+    ``M_p = mean_{l in pose i+1} Q_l^T (mean_{k in pose i} Q_k^T)^-1``, and ``r_p = (M_p u_i -
+    u_{i+1}) / sigma_p``.
+
     Pair p joins poses ``first[p]`` and ``first[p] + 1`` (pairs that were dropped leave holes).
     Sequential form: the ``u_i`` are fixed (from the accelerometer stage) and the factor has one
     variable, the gyroscope's. Joint form: ``u_i = T_a K_a (m_i - b_a) / |...|`` from the interval
@@ -55,8 +62,14 @@ class GyroGravityFactor(Factor):
         accel_model: TriadModel = TriadModel("upper"),
         accel_free: np.ndarray | None = None,
         accel_fixed: np.ndarray | None = None,
+        span_first: np.ndarray | None = None,
+        span_last: np.ndarray | None = None,
     ):
         self.gyro_key, self.accel_key = gyro_key, accel_key
+        if (span_first is None) != (span_last is None):
+            raise ValueError("give both span_first and span_last, or neither")
+        self.span_first = None if span_first is None else np.ascontiguousarray(span_first, np.int64)
+        self.span_last = None if span_last is None else np.ascontiguousarray(span_last, np.int64)
         self.t = np.ascontiguousarray(t, float)
         self.rate = np.ascontiguousarray(rate, float)
         self.begin = np.ascontiguousarray(begin, np.int64)
@@ -101,7 +114,7 @@ class GyroGravityFactor(Factor):
         i0, i1 = self.first, self.first + 1
         u0, u1 = np.ascontiguousarray(u[i0]), np.ascontiguousarray(u[i1])
         r, jac, rot = _core.gyro_pair_residuals(self.t, self.rate, self.begin, self.end, u0, u1, theta_g,
-                                                self.gyro_model.basis, jacobian)
+                                                self.gyro_model.basis, jacobian, self.span_first, self.span_last)
         w = self.inv_sigma[:, None]
         e = (r * w).ravel()
         if not jacobian:
@@ -109,7 +122,7 @@ class GyroGravityFactor(Factor):
         jg = (jac * w[:, :, None])[:, :, self.gyro_free].reshape(self.dim, -1)
         ja = None
         if du is not None:
-            ja = np.einsum("pji,pjk->pik", rot, du[i0]) - du[i1]  # R^T du_i - du_{i+1}
+            ja = np.einsum("pji,pjk->pik", rot, du[i0]) - du[i1]  # M du_i - du_{i+1} (rot = M^T)
             ja = (ja * w[:, :, None])[:, :, self.accel_free].reshape(self.dim, -1)
         return e, jg, ja
 

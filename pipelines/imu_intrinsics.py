@@ -90,6 +90,9 @@ class AccelerometerConfig(Strict):
 class GyroscopeConfig(Strict):
     calibrate: Union[Literal["auto"], bool] = "auto"
     bias: Literal["estimate", "init_mean"] = "estimate"
+    in_pose_motion: Union[Literal["auto"], bool] = Field(
+        "auto", description="carry the poses' own motion (a hand's tremor) through the pairs: auto = where the "
+                            "poses' rate spreads 1.5x the still start's")
     noise_sigma: Union[Literal["auto"], float] = "auto"
     free: list[Literal["T", "K", "b"]] = Field(default_factory=lambda: ["T", "K", "b"])
     min_pairs: int = Field(8, ge=1)
@@ -220,6 +223,8 @@ def gyroscope_yaml(result: gyro_calibration.GyroResult, units: str) -> dict:
         "dropped_pairs": list(result.pairs.dropped),
         "noise_sigma": float(result.noise_sigma),
         "variance_factor": float(result.variance_factor),
+        "in_pose_motion": {"carried": bool(result.factor_inputs.get("in_pose_carried", False)),
+                           "rate_spread_over_still": float(result.factor_inputs.get("in_pose_spread", 1.0))},
         "solver": {"iterations": result.iterations, "converged": bool(result.converged)},
     })
     return data

@@ -137,10 +137,11 @@ def test_realistic_sessions_meet_their_sigmas(tmp_path):
 def test_hand_held_sessions_keep_every_pose(tmp_path, caplog):
     """Poses held by hand after a still start on a table (tremor 0.05 deg and 0.02 m/s^2 at 4-12
     Hz): every pose is kept, the accelerometer bias is within 5e-3 m/s^2 and its errors within
-    the sigmas; the still periods the detection drops are said in one line; the gyroscope's pair
-    residuals carry the tremor (the orientation at a pose's ends is not its mean): its variance
-    factor scales the sigmas, and the run says so."""
-    d2 = []
+    the sigmas; the still periods the detection drops are said in one line. The gyroscope sees
+    the poses move (their rate spreads some 20x the still start's) and carries their motion
+    through the pairs: its residuals then agree with the noise model (before, the orientation at
+    a pose's ends was taken as its mean, and a variance factor of ~20 scaled the sigmas 4.5x)."""
+    d2, d2g = [], []
     for seed in range(6):
         inputs, truth, out = _session(tmp_path, 400 + seed, HAND)
         caplog.clear()
@@ -153,10 +154,22 @@ def test_hand_held_sessions_keep_every_pose(tmp_path, caplog):
         lines = [r.getMessage() for r in caplog.records if "still period" in r.getMessage()]
         assert len(lines) <= 1, lines
         assert acc.sample_factor > 2.0  # single samples carry the tremor; the poses' means far less
-        assert gyro.variance_factor > 2.0
-        assert any("the sigmas are scaled by it" in r.getMessage() for r in caplog.records if "gyroscope" in r.getMessage())
-        assert _d2(gyro, truth["gyroscope"]) < chi2_quantile(0.999, 12)
+        assert gyro.factor_inputs["in_pose_carried"] and gyro.factor_inputs["in_pose_spread"] > 5.0
+        assert any("carried through the pairs" in r.getMessage() for r in caplog.records)
+        assert gyro.variance_factor < 2.0
+        d2g.append(_d2(gyro, truth["gyroscope"]))
     assert chi2_quantile(0.0005, 54) < sum(d2) < chi2_quantile(0.9995, 54), sum(d2)
+    assert chi2_quantile(0.0005, 72) < sum(d2g) < chi2_quantile(0.9995, 72), sum(d2g)
+
+
+def test_poses_on_a_fixture_are_not_taken_as_moving(tmp_path):
+    """Without tremor the poses' rate spreads as the still start's: the pairs take each pose's
+    ends as its mean (the plain model of Tedaldi et al.)."""
+    inputs, _, out = _session(tmp_path, 410, [])
+    ctx = run("imu_intrinsics", inputs, out / "res", ["static.init_duration=20", "report.plots=false"])
+    gyro = ctx.results["gyroscope"]
+    assert not gyro.factor_inputs["in_pose_carried"] and gyro.factor_inputs["in_pose_spread"] < 1.2
+    assert gyro.pairs.span_first is None
 
 
 @pytest.mark.parametrize("multipliers", [[2, 3, 4, 5, 6]])

@@ -1,6 +1,7 @@
 #include "gyro_integration.h"
 
 #include <Eigen/Core>
+#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <thread>
@@ -122,30 +123,53 @@ Quat<S> integrate_span(const double* t, const double* raw, std::int64_t n, std::
   return q;
 }
 
+// The map M of a pair, u_{i+1} = M u_i, for the gravity directions u_i, u_{i+1} averaged over
+// spans of the poses: the rate is integrated once from `first` (Q_k = R(first -> k), Q_first = I)
+// to `last`, and M = mean_{l in [end, last]} Q_l^T (mean_{k in [first, begin]} Q_k^T)^-1. With
+// first = begin and last = end (the poses' own orientation taken as their mean) it is R(q)^T of
+// the gap; with the poses' whole spans, a pose's motion within itself (a hand's tremor) is
+// carried through instead of taken as noise.
 template <typename S>
-Quat<S> integrate(const double* t, const double* raw, std::int64_t n, std::int64_t begin, std::int64_t end,
-                  const Calibration<S>& cal) {
-  return integrate_span<S>(t, raw, n, begin, end, cal);
+Mat3<S> pair_map(const double* t, const double* raw, std::int64_t n, std::int64_t first, std::int64_t begin,
+                 std::int64_t end, std::int64_t last, const Calibration<S>& cal) {
+  Mat3<S> mean_a = Mat3<S>::Zero(), mean_b = Mat3<S>::Zero();
+  Quat<S> q(S(1), S(0), S(0), S(0));
+  auto rate = [&](std::int64_t k) { return k >= 0 && k < n ? cal.rate(raw + 3 * k) : Vec3<S>(Vec3<S>::Zero()); };
+  Vec3<S> w[4] = {rate(first - 1), rate(first), rate(first + 1), rate(first + 2)};
+  for (std::int64_t k = first;; ++k) {
+    if (k <= begin || k >= end) {
+      const Mat3<S> Rt = rotation<S>(q).transpose();
+      if (k <= begin) mean_a += Rt;
+      if (k >= end) mean_b += Rt;
+    }
+    if (k == last) break;
+    q = rk4_step<S>(q, w[1], mid_rate<S>(t, k, n, w), w[2], t[k + 1] - t[k]);
+    w[0] = w[1], w[1] = w[2], w[2] = w[3], w[3] = rate(k + 3);
+  }
+  mean_a /= S(double(begin - first + 1));
+  mean_b /= S(double(last - end + 1));
+  if (first == begin) return mean_b;  // mean_a is the identity
+  return mean_b * mean_a.inverse();
 }
 
 template <int N>
-void pair_jacobians(const double* t, const double* raw, std::int64_t n, const std::int64_t* begin,
-                    const std::int64_t* end, std::size_t pairs, const double* u0, const double* u1, const double* theta,
+void pair_jacobians(const double* t, const double* raw, std::int64_t n, const std::int64_t* first,
+                    const std::int64_t* begin, const std::int64_t* end, const std::int64_t* last, std::size_t pairs, const double* u0, const double* u1, const double* theta,
                     const double* basis, std::size_t m, double* r, double* jac, double* rot) {
   using D = Dual<N>;
   D th[N];
   for (int k = 0; k < N; ++k) th[k] = D(theta[k], N, k);
   const Calibration<D> cal = calibration<D>(th, basis, m);
   for (std::size_t p = 0; p < pairs; ++p) {
-    const Mat3<D> R = rotation<D>(integrate<D>(t, raw, n, begin[p], end[p], cal));
+    const Mat3<D> M = pair_map<D>(t, raw, n, first[p], begin[p], end[p], last[p], cal);
     for (int i = 0; i < 3; ++i) {
       D acc(-u1[3 * p + i]);
-      for (int j = 0; j < 3; ++j) acc += R(j, i) * u0[3 * p + j];  // (R^T u0)_i
+      for (int j = 0; j < 3; ++j) acc += M(i, j) * u0[3 * p + j];  // (M u0)_i
       r[3 * p + i] = acc.value();
       for (int k = 0; k < N; ++k) jac[(3 * p + i) * N + k] = acc.derivatives()[k];
     }
     if (rot != nullptr)
-      for (int i = 0; i < 9; ++i) rot[9 * p + i] = R(i / 3, i % 3).value();
+      for (int i = 0; i < 9; ++i) rot[9 * p + i] = M(i % 3, i / 3).value();  // M^T: R(q) for plain pairs
   }
 }
 
@@ -153,61 +177,62 @@ void pair_jacobians(const double* t, const double* raw, std::int64_t n, const st
 
 namespace {
 
-void serial_pair_residuals(const double* t, const double* raw, std::int64_t n, const std::int64_t* begin,
-                           const std::int64_t* end, std::size_t pairs, const double* u0, const double* u1,
+void serial_pair_residuals(const double* t, const double* raw, std::int64_t n, const std::int64_t* first,
+                           const std::int64_t* begin, const std::int64_t* end, const std::int64_t* last, std::size_t pairs, const double* u0, const double* u1,
                            const double* theta, const double* basis, std::size_t m, double* r, double* jac,
                            double* rot) {
   const std::size_t np = m + 6;  // 9 or 12 (checked by the binding)
   if (jac == nullptr) {
     const Calibration<double> cal = calibration<double>(theta, basis, m);
     for (std::size_t p = 0; p < pairs; ++p) {
-      const Mat3<double> R = rotation<double>(integrate<double>(t, raw, n, begin[p], end[p], cal));
+      const Mat3<double> M = pair_map<double>(t, raw, n, first[p], begin[p], end[p], last[p], cal);
       const Vec3<double> a(u0[3 * p], u0[3 * p + 1], u0[3 * p + 2]);
-      const Vec3<double> res = R.transpose() * a - Vec3<double>(u1[3 * p], u1[3 * p + 1], u1[3 * p + 2]);
+      const Vec3<double> res = M * a - Vec3<double>(u1[3 * p], u1[3 * p + 1], u1[3 * p + 2]);
       for (int i = 0; i < 3; ++i) r[3 * p + i] = res[i];
       if (rot != nullptr)
-        for (int i = 0; i < 9; ++i) rot[9 * p + i] = R(i / 3, i % 3);
+        for (int i = 0; i < 9; ++i) rot[9 * p + i] = M(i % 3, i / 3);
     }
     return;
   }
   if (np == 12) {
-    pair_jacobians<12>(t, raw, n, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
+    pair_jacobians<12>(t, raw, n, first, begin, end, last, pairs, u0, u1, theta, basis, m, r, jac, rot);
   } else {
-    pair_jacobians<9>(t, raw, n, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
+    pair_jacobians<9>(t, raw, n, first, begin, end, last, pairs, u0, u1, theta, basis, m, r, jac, rot);
   }
 }
 
 }  // namespace
 
-void gyro_pair_residuals(const double* t, const double* raw, std::size_t samples, const std::int64_t* begin,
-                         const std::int64_t* end, std::size_t pairs, const double* u0, const double* u1, const double* theta,
+void gyro_pair_residuals(const double* t, const double* raw, std::size_t samples, const std::int64_t* first,
+                         const std::int64_t* begin, const std::int64_t* end, const std::int64_t* last,
+                         std::size_t pairs, const double* u0, const double* u1, const double* theta,
                          const double* basis, std::size_t m, double* r, double* jac, double* rot) {
   // Pairs are independent: split them over the cores, by integration steps, when there is enough work.
   const auto n = static_cast<std::int64_t>(samples);
   std::int64_t steps = 0;
-  for (std::size_t p = 0; p < pairs; ++p) steps += end[p] - begin[p];
+  for (std::size_t p = 0; p < pairs; ++p) steps += last[p] - first[p];
   const unsigned cores = std::max(1u, std::min(4u, std::thread::hardware_concurrency()));
   const std::int64_t per_step_work = jac != nullptr ? 4000 : 40000;  // steps worth a thread
   const unsigned workers = static_cast<unsigned>(
       std::max<std::int64_t>(1, std::min<std::int64_t>(cores, steps / per_step_work)));
   if (workers <= 1 || pairs < 2) {
-    serial_pair_residuals(t, raw, n, begin, end, pairs, u0, u1, theta, basis, m, r, jac, rot);
+    serial_pair_residuals(t, raw, n, first, begin, end, last, pairs, u0, u1, theta, basis, m, r, jac, rot);
     return;
   }
   const std::size_t np = m + 6;
   std::vector<std::thread> threads;
-  std::size_t first = 0;
+  std::size_t start = 0;
   std::int64_t done = 0;
-  for (unsigned w = 0; w < workers && first < pairs; ++w) {
-    std::size_t last = first;
+  for (unsigned w = 0; w < workers && start < pairs; ++w) {
+    std::size_t stop = start;
     const std::int64_t target = steps * (w + 1) / workers;
-    while (last < pairs && (done < target || last == first)) done += end[last] - begin[last], ++last;
-    if (w + 1 == workers) last = pairs;
-    const std::size_t count = last - first;
-    threads.emplace_back(serial_pair_residuals, t, raw, n, begin + first, end + first, count, u0 + 3 * first,
-                         u1 + 3 * first, theta, basis, m, r + 3 * first,
-                         jac != nullptr ? jac + 3 * np * first : nullptr, rot != nullptr ? rot + 9 * first : nullptr);
-    first = last;
+    while (stop < pairs && (done < target || stop == start)) done += last[stop] - first[stop], ++stop;
+    if (w + 1 == workers) stop = pairs;
+    const std::size_t count = stop - start;
+    threads.emplace_back(serial_pair_residuals, t, raw, n, first + start, begin + start, end + start, last + start,
+                         count, u0 + 3 * start, u1 + 3 * start, theta, basis, m, r + 3 * start,
+                         jac != nullptr ? jac + 3 * np * start : nullptr, rot != nullptr ? rot + 9 * start : nullptr);
+    start = stop;
   }
   for (auto& thread : threads) thread.join();
 }

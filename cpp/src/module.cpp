@@ -149,7 +149,7 @@ NB_MODULE(_core, mod) {
   mod.def(
       "gyro_pair_residuals",
       [](Array1 t, Array2 raw, Index1 begin, Index1 end, Array2 u0, Array2 u1, Array1 theta, Array3 basis,
-         bool jacobian) {
+         bool jacobian, std::optional<Index1> first, std::optional<Index1> last) {
         const std::size_t n = t.shape(0), pairs = begin.shape(0), m = basis.shape(0);
         require(raw.shape(0) == n && raw.shape(1) == 3, "raw must have shape (N, 3) with N = len(t)");
         require(end.shape(0) == pairs, "begin and end must have the same length");
@@ -157,17 +157,22 @@ NB_MODULE(_core, mod) {
                 "u0 and u1 must have shape (P, 3)");
         require(basis.shape(1) == 3 && basis.shape(2) == 3, "basis must have shape (m, 3, 3)");
         require(theta.shape(0) == m + 6 && (m == 3 || m == 6), "theta must have m + 6 entries, m = 3 or 6");
+        require(first.has_value() == last.has_value(), "give both first and last, or neither");
+        require(!first.has_value() || (first->shape(0) == pairs && last->shape(0) == pairs),
+                "first and last must have one entry per pair");
+        const std::int64_t* f = first.has_value() ? first->data() : begin.data();
+        const std::int64_t* l = last.has_value() ? last->data() : end.data();
         for (std::size_t p = 0; p < pairs; ++p)
-          require(begin.data()[p] >= 0 && begin.data()[p] < end.data()[p] &&
-                      static_cast<std::size_t>(end.data()[p]) < n,
-                  "need 0 <= begin[p] < end[p] < N for every pair");
+          require(0 <= f[p] && f[p] <= begin.data()[p] && begin.data()[p] < end.data()[p] && end.data()[p] <= l[p] &&
+                      static_cast<std::size_t>(l[p]) < n,
+                  "need 0 <= first[p] <= begin[p] < end[p] <= last[p] < N for every pair");
         Out2 r = new_out2(pairs, 3);
         Out3 rot = new_out3(pairs, 3, 3);
         if (!jacobian) {
           {
             nb::gil_scoped_release release;
-            calibgraph::gyro_pair_residuals(t.data(), raw.data(), n, begin.data(), end.data(), pairs, u0.data(),
-                                            u1.data(), theta.data(), basis.data(), m, r.data(), nullptr,
+            calibgraph::gyro_pair_residuals(t.data(), raw.data(), n, f, begin.data(), end.data(), l, pairs,
+                                            u0.data(), u1.data(), theta.data(), basis.data(), m, r.data(), nullptr,
                                             rot.data());
           }
           return nb::make_tuple(r, nb::none(), rot);
@@ -175,14 +180,16 @@ NB_MODULE(_core, mod) {
         Out3 jac = new_out3(pairs, 3, m + 6);
         {
           nb::gil_scoped_release release;
-          calibgraph::gyro_pair_residuals(t.data(), raw.data(), n, begin.data(), end.data(), pairs, u0.data(),
+          calibgraph::gyro_pair_residuals(t.data(), raw.data(), n, f, begin.data(), end.data(), l, pairs, u0.data(),
                                           u1.data(), theta.data(), basis.data(), m, r.data(), jac.data(),
                                           rot.data());
         }
         return nb::make_tuple(r, jac, rot);
       },
       "t"_a, "raw"_a, "begin"_a, "end"_a, "u0"_a, "u1"_a, "theta"_a, "basis"_a, "jacobian"_a = true,
-      "Residuals R(q)^T u0 - u1 of each pair (P, 3), their exact Jacobian (P, 3, m + 6), and R(q) (P, 3, 3).");
+      "first"_a = nb::none(), "last"_a = nb::none(),
+      "Residuals M u0 - u1 of each pair (P, 3), their exact Jacobian (P, 3, m + 6), and M^T (P, 3, 3): M = R(q)^T "
+      "of the gap, or with the poses' spans first..begin and end..last the map between their mean directions.");
 
   mod.def(
       "integrate_attitude",

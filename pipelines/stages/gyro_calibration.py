@@ -64,6 +64,8 @@ class Pairs:
     end: np.ndarray  # gyro index of the first sample of pose i+1
     index: np.ndarray  # i, into the accelerometer's intervals
     dropped: list[str]
+    span_first: np.ndarray | None = None  # the poses' spans (in-pose motion carried): first sample of pose i
+    span_last: np.ndarray | None = None  # and last sample of pose i+1; None: each pose's ends taken as its mean
 
 
 @dataclass
@@ -155,6 +157,26 @@ def make_pairs(gyro: Stream, accel: Stream, accel_result: AccelResult, min_gap: 
     return Pairs(np.array(begin, np.int64), np.array(end, np.int64), np.array(index, int), dropped), gs, ge
 
 
+IN_POSE_SPREAD = 1.5  # rate spread in the poses over the still start's beyond which they are taken as moving
+
+
+def in_pose_spread(rate: np.ndarray, gs: np.ndarray, ge: np.ndarray, noise: float) -> float:
+    """The median over the poses of their rate's spread (mean of the axes' standard deviations)
+    over the still start's: 1 for poses on a fixture, 10-30 for poses held by hand (tremor)."""
+    spreads = [float(np.mean(np.std(rate[a:b], axis=0))) for a, b in zip(gs, ge) if b - a >= 3]
+    return float(np.median(spreads)) / noise if spreads and noise > 0 else 1.0
+
+
+def net_turn_variance(rate: np.ndarray, t: np.ndarray) -> float:
+    """The variance of a moving pose's mean rate about the bias: ``2 delta^2 / T^2``, its net turn
+    ``delta(end) - delta(start)`` over its length ``T``, ``delta`` its angle about its mean (the
+    rate's integral, less its mean rate, the axes' mean variance)."""
+    dt = np.diff(t, prepend=t[0])
+    angle = np.cumsum((rate - rate.mean(axis=0)) * dt[:, None], axis=0)
+    T = max(float(t[-1] - t[0]), float(np.median(np.diff(t))) if len(t) > 1 else 1.0)
+    return float(2.0 * np.mean(np.var(angle, axis=0)) / T**2)
+
+
 def _pair_cost(t, raw, pairs: Pairs, u: np.ndarray, theta: np.ndarray) -> float:
     r, _, _ = _core.gyro_pair_residuals(t, raw, pairs.begin, pairs.end, np.ascontiguousarray(u[pairs.index]),
                                         np.ascontiguousarray(u[pairs.index + 1]), theta, MODEL.basis, False)
@@ -204,7 +226,8 @@ def accel_covariance(t, rate, pairs: Pairs, pair_sigma, mask, state, cov_free, a
     means = accel_result.intervals.means(accel_result.prescale.apply(accel.values))
     joint = GyroGravityFactor(0, t, rate, pairs.begin, pairs.end, pair_sigma, pairs.index, gyro_model=MODEL,
                               gyro_free=mask, gyro_fixed=MODEL.identity(), accel_key=1, accel_means=means,
-                              accel_model=accel_result.model, accel_free=am, accel_fixed=accel_result.model.identity())
+                              accel_model=accel_result.model, accel_free=am, accel_fixed=accel_result.model.identity(),
+                              span_first=pairs.span_first, span_last=pairs.span_last)
     _, jg, ja = joint.evaluate(state, accel_result.state)
     S = -cov_free @ (jg.T @ ja)
     return S @ cov_a @ S.T
@@ -268,6 +291,17 @@ def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static,
     sigma_u2 = (accel_result.noise_sigma / g) ** 2 / n_acc
     gap = t[pairs.end] - t[pairs.begin]
     dt = float(np.median(np.diff(t)))
+    spread = in_pose_spread(rate, gs, ge, noise)
+    carried = cfg.in_pose_motion is True or (cfg.in_pose_motion == "auto" and spread > IN_POSE_SPREAD)
+    if carried:
+        # the poses' own motion carried through (GyroGravityFactor's spans): the pair integrates from
+        # every sample of pose i to every one of pose i+1, averaged: a third of each pose's angle
+        # random walk is added to the gap's
+        pairs.span_first, pairs.span_last = gs[pairs.index], ge[pairs.index + 1] - 1
+        held = t[ge - 1] - t[gs]
+        gap = gap + (held[pairs.index] + held[pairs.index + 1]) / 3.0
+        log.info("gyroscope: the poses move within themselves (rate spread %.1fx the still start's: held by hand?): "
+                 "their motion is carried through the pairs (gyroscope.in_pose_motion)", spread)
     pair_sigma = np.sqrt(sigma_u2[pairs.index] + sigma_u2[pairs.index + 1] + noise**2 * dt * gap)
 
     mask = free_mask(MODEL, cfg.free, "gyroscope")
@@ -276,7 +310,8 @@ def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static,
     key = gtsam.symbol("g", 0)
     fixed = MODEL.identity()
     pair_factor = GyroGravityFactor(key, t, rate, pairs.begin, pairs.end, pair_sigma, pairs.index, gyro_model=MODEL,
-                                    gyro_free=mask, gyro_fixed=fixed, directions=u)
+                                    gyro_free=mask, gyro_fixed=fixed, directions=u,
+                                    span_first=pairs.span_first, span_last=pairs.span_last)
     graph = Graph()
     graph.insert(key, fixed[mask])
     graph.add("pairs", pair_factor.gtsam_factor())
@@ -284,7 +319,11 @@ def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static,
     if MODEL.group_mask(["b"])[mask].any():
         valid = (ge - gs) >= 2
         means = np.array([rate[a:b].mean(axis=0) for a, b in zip(gs[valid], ge[valid])])
-        zero = ZeroRateFactor(key, means, noise / np.sqrt(ge[valid] - gs[valid]), model=MODEL, free=mask, fixed=fixed)
+        zero_sigma = noise / np.sqrt(ge[valid] - gs[valid])
+        if carried:  # a moving pose's mean rate is its net turn over its length, not the bias alone
+            zero_sigma = np.sqrt(zero_sigma**2 + np.array([net_turn_variance(rate[a:b], t[a:b]) for a, b in
+                                                           zip(gs[valid], ge[valid])]))
+        zero = ZeroRateFactor(key, means, zero_sigma, model=MODEL, free=mask, fixed=fixed)
         graph.add("zero_rate", zero.gtsam_factor())
     graph.add_extra(cfg.factors, {VARIABLE: Binding.free_part(key, MODEL.names, fixed, mask, *prescale.affine())},
                     "gyroscope")
@@ -305,12 +344,11 @@ def calibrate(gyro: Stream, accel: Stream, accel_result: AccelResult, *, static,
     log.info("gyroscope: %d pairs; gravity-direction error RMS %.3f -> %.3f deg", len(pairs.begin),
              np.sqrt(np.mean(before**2)), np.sqrt(np.mean(after**2)))
     if variance_factor > 1.0:
-        log.info("gyroscope: the residuals are %.1fx the noise model's (in-pose tremor, a bias that drifts, or what "
-                 "the model leaves out: g-sensitivity, scale nonlinearity): the sigmas are scaled by it",
-                 np.sqrt(variance_factor))
+        log.info("gyroscope: the residuals are %.1fx the noise model's (a bias that drifts, or what the model leaves "
+                 "out: g-sensitivity, scale nonlinearity, timing): the sigmas are scaled by it", np.sqrt(variance_factor))
     return GyroResult(
         phys, phys_cov, prescale, pairs, before, after, noise, variance_factor, result.iterations, result.converged,
         state, mask,
-        {"t": t, "rate": rate, "pair_sigma": pair_sigma, "zero_means": None if zero is None else zero.means,
+        {"t": t, "rate": rate, "pair_sigma": pair_sigma, "in_pose_spread": spread, "in_pose_carried": carried, "zero_means": None if zero is None else zero.means,
          "zero_sigma": None if zero is None else 1.0 / zero.inv_sigma},
     )

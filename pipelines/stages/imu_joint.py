@@ -62,13 +62,14 @@ def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroRes
     pair_factor = GyroGravityFactor(kg, inputs["t"], inputs["rate"], pairs.begin, pairs.end, inputs["pair_sigma"],
                                     pairs.index, gyro_model=gyr.MODEL, gyro_free=gm, gyro_fixed=g_fixed,
                                     accel_key=ka, accel_means=means, accel_model=acc.MODEL, accel_free=am,
-                                    accel_fixed=a_fixed)
+                                    accel_fixed=a_fixed, span_first=pairs.span_first, span_last=pairs.span_last)
     graph.add("gyro_pairs", pair_factor.gtsam_factor())
-    rows = len(accel_result.rows) + 2 * len(pairs.begin)
+    gyro_rows = 2 * len(pairs.begin)
+    zero = None
     if inputs["zero_means"] is not None:
-        graph.add("zero_rate", ZeroRateFactor(kg, inputs["zero_means"], inputs["zero_sigma"], model=gyr.MODEL, free=gm,
-                                 fixed=g_fixed).gtsam_factor())
-        rows += 3 * len(inputs["zero_means"])
+        zero = ZeroRateFactor(kg, inputs["zero_means"], inputs["zero_sigma"], model=gyr.MODEL, free=gm, fixed=g_fixed)
+        graph.add("zero_rate", zero.gtsam_factor())
+        gyro_rows += 3 * len(inputs["zero_means"])
     bindings = {}
     for name, key, model, mask, prescale in ((acc.VARIABLE, ka, acc.MODEL, am, accel_result.prescale),
                                              (gyr.VARIABLE, kg, gyr.MODEL, gm, gyro_result.prescale)):
@@ -77,10 +78,16 @@ def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroRes
         ordered = {first: bindings[first], **bindings}
         graph.add_extra(entries, ordered, section)
     result = graph.solve(max_iterations=solver.max_iterations, relative_tolerance=solver.relative_tolerance)
-    params = int(am.sum() + gm.sum())
-    vf = global_test([(2.0 * result.final_error / (rows - params), rows - params)])
-    # the accelerometer's own stage may have found its residuals inconsistent: keep that scale
-    a_scale = max(vf, accel_result.variance_factor)
+    # Each sensor's rows tested on their own: the accelerometer's single samples carry a hand's
+    # tremor that averages out within a pose (its stage tests the poses' means, and that factor is
+    # kept); the gyroscope's pair and zero-rate rows at the joint solution.
+    a_state, g_state = result.values.atVector(ka), result.values.atVector(kg)
+    chi2 = float(np.sum(pair_factor.evaluate(g_state, a_state, jacobian=False)[0] ** 2))
+    if zero is not None:
+        chi2 += float(np.sum(zero.evaluate(g_state, jacobian=False)[0] ** 2))
+    dof = gyro_rows - int(gm.sum())
+    vf = global_test([(chi2 / dof, dof)]) if dof > 0 else 1.0
+    a_scale = accel_result.variance_factor
     g_scale = max(vf, gyro_result.variance_factor)
 
     def physical(model, mask, state, cov_free, prescale):
@@ -89,7 +96,6 @@ def refine(accel_stream, accel_result: acc.AccelResult, gyro_result: gyr.GyroRes
         cov[np.ix_(mask, mask)] = cov_free
         return prescale.compose(theta, cov)
 
-    a_state, g_state = result.values.atVector(ka), result.values.atVector(kg)
     a_theta, a_cov = physical(acc.MODEL, am, a_state, result.covariance(ka) * a_scale, accel_result.prescale)
     a_cov = a_cov + acc.gravity_covariance(a_theta, accel_result.gravity, accel_result.gravity_sigma, am)
     g_theta, g_cov = physical(gyr.MODEL, gm, g_state, result.covariance(kg) * g_scale, gyro_result.prescale)
