@@ -53,6 +53,52 @@ def test_pair_residual_jacobian_is_exact(structure):
         np.testing.assert_allclose(r_c[p], R.T @ u0[p] - u1[p], atol=1e-10)
 
 
+@pytest.mark.parametrize("structure", STRUCTURES)
+def test_pair_map_over_the_poses_spans_jacobian_is_exact(structure):
+    """With the poses' spans (first .. begin, end .. last) the residual M u0 - u1 and its Jacobian
+    agree with central differences, rot is M^T, and spans of one sample give the plain pair."""
+    model = TriadModel(structure)
+    n = 400
+    t = np.cumsum(RNG.uniform(0.009, 0.011, n))
+    raw = RNG.normal(scale=1.5, size=(n, 3))
+    theta = model.pack(RNG.normal(scale=0.02, size=model.m), 1 + RNG.normal(scale=0.03, size=3),
+                       RNG.normal(scale=0.05, size=3))
+    first, begin = np.array([0, 70, 200], np.int64), np.array([50, 140, 260], np.int64)
+    end, last = np.array([60, 160, 300], np.int64), np.array([65, 190, 399], np.int64)
+    u0, u1 = _unit(3), _unit(3)
+    r, jac, rot = _core.gyro_pair_residuals(t, raw, begin, end, u0, u1, theta, model.basis, True, first, last)
+    f = lambda th: _core.gyro_pair_residuals(t, raw, begin, end, u0, u1, th, model.basis, False, first, last)[0].ravel()
+    np.testing.assert_allclose(jac.reshape(9, -1), numerical_jacobian(f, theta, 1e-6), rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(r, np.einsum("pji,pj->pi", rot, u0) - u1, atol=1e-14)
+    plain = _core.gyro_pair_residuals(t, raw, begin, end, u0, u1, theta, model.basis, False)[0]
+    same = _core.gyro_pair_residuals(t, raw, begin, end, u0, u1, theta, model.basis, False, begin, end)[0]
+    np.testing.assert_array_equal(plain, same)
+    assert not np.allclose(r, plain)
+
+
+def test_pair_map_carries_a_pose_s_tremor():
+    """Poses held with a 0.1 deg tremor, read by an ideal gyroscope: with the true calibration, the
+    map between the poses' mean directions (from the true specific force) leaves 1.3e-6 rad RMS,
+    where taking each pose's orientation at the gap's ends as its mean leaves 3.4e-3 rad."""
+    ideal = {"misalignment": [0.0] * 6, "K": [1, 1, 1], "b": [0, 0, 0], "noise_sigma": 0.0, "quantum": 0.0,
+             "bias_walk": 0.0}
+    sim, s = _session(3, poses=12, realism={"tremor_deg": 0.1}, gyroscope=ideal)
+    t, model = s.t, TriadModel("general")
+    still = [(np.searchsorted(t, a + 0.1), np.searchsorted(t, b - 0.1)) for a, b in s.static]
+    u = np.array([s.force[a:b].mean(axis=0) for a, b in still])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    begin = np.array([b - 1 for _, b in still[:-1]], np.int64)
+    end = np.array([a for a, _ in still[1:]], np.int64)
+    first = np.array([a for a, _ in still[:-1]], np.int64)
+    last = np.array([b - 1 for _, b in still[1:]], np.int64)
+    args = (t, np.ascontiguousarray(s.gyro), begin, end, np.ascontiguousarray(u[:-1]), np.ascontiguousarray(u[1:]),
+            model.identity(), model.basis, False)
+    plain = np.linalg.norm(_core.gyro_pair_residuals(*args)[0], axis=1)
+    carried = np.linalg.norm(_core.gyro_pair_residuals(*args, first, last)[0], axis=1)
+    assert np.sqrt(np.mean(plain**2)) > 1e-3  # the tremor's angle at the two ends
+    assert np.sqrt(np.mean(carried**2)) < 1e-5, (carried, plain)
+
+
 def test_rk4_integrates_known_rotations():
     model = TriadModel("general")
     # constant rate: R = Exp(w T)
