@@ -29,14 +29,19 @@ def _unit(n):
     return u / np.linalg.norm(u, axis=1, keepdims=True)
 
 
-@pytest.mark.parametrize("structure", STRUCTURES)
-def test_pair_residual_jacobian_is_exact(structure):
+def _random_rates(structure: str, n: int = 400):
+    """A model, n samples of irregular time and random raw rates, and a calibration near identity."""
     model = TriadModel(structure)
-    n = 400
     t = np.cumsum(RNG.uniform(0.009, 0.011, n))
     raw = RNG.normal(scale=1.5, size=(n, 3))
     theta = model.pack(RNG.normal(scale=0.02, size=model.m), 1 + RNG.normal(scale=0.03, size=3),
                        RNG.normal(scale=0.05, size=3))
+    return model, n, t, raw, theta
+
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+def test_pair_residual_jacobian_is_exact(structure):
+    model, n, t, raw, theta = _random_rates(structure)
     begin, end = np.array([0, 60, 150], np.int64), np.array([50, 140, 399], np.int64)
     u0, u1 = _unit(3), _unit(3)
     r, jac, rot = _core.gyro_pair_residuals(t, raw, begin, end, u0, u1, theta, model.basis, True)
@@ -57,12 +62,7 @@ def test_pair_residual_jacobian_is_exact(structure):
 def test_pair_map_over_the_poses_spans_jacobian_is_exact(structure):
     """With the poses' spans (first .. begin, end .. last) the residual M u0 - u1 and its Jacobian
     agree with central differences, rot is M^T, and spans of one sample give the plain pair."""
-    model = TriadModel(structure)
-    n = 400
-    t = np.cumsum(RNG.uniform(0.009, 0.011, n))
-    raw = RNG.normal(scale=1.5, size=(n, 3))
-    theta = model.pack(RNG.normal(scale=0.02, size=model.m), 1 + RNG.normal(scale=0.03, size=3),
-                       RNG.normal(scale=0.05, size=3))
+    model, n, t, raw, theta = _random_rates(structure)
     first, begin = np.array([0, 70, 200], np.int64), np.array([50, 140, 260], np.int64)
     end, last = np.array([60, 160, 300], np.int64), np.array([65, 190, 399], np.int64)
     u0, u1 = _unit(3), _unit(3)
