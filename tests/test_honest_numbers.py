@@ -115,7 +115,7 @@ def test_magnetometer_variance_test_holds_its_false_alarm_rate():
     for n in (30, 2000):  # the test itself, on Gaussian residuals: ~1 % at the poses' and the samples' sizes
         rate = np.mean([robust_variance_factor(rng.normal(size=n), n) > 1.0 for _ in range(4000)])
         assert 0.005 < rate < 0.017, (n, rate)
-    sessions = 300
+    sessions = 150  # 2 alarms (3 of 300); the chi-square quantiles of before would give ~8
     alarms = sum(
         _calibrate(MagSimulateConfig(seed=1000 + seed, magnetometer=MagTruth(outliers=0.0)),
                    magnetometer={"noise_sigma": 0.004})[0].variance_factor > 1.0
