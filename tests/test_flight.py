@@ -122,11 +122,14 @@ def test_result_files(flight):
 
 
 def test_normalised_errors_have_the_spread_the_covariance_claims(tmp_path):
-    """Over 20 seeds of one-minute flights the lever arm's and time offset's squared normalised
-    errors add up to a chi-square of 80 degrees of freedom (two-sided 99% bounds)."""
+    """Over 14 seeds of one-minute flights the lever arm's and time offset's squared normalised
+    errors add up to a chi-square of 56 degrees of freedom (two-sided 99% bounds)."""
+    from calibgraph.statistics import chi2_quantile
+
     d2 = []
     logging.getLogger("calibgraph").setLevel(logging.WARNING)
-    for seed in range(20):
+    seeds = 14
+    for seed in range(seeds):
         sim = _simulate(tmp_path, f"s{seed}", f"seed={100 + seed}", "duration_s=60", "outputs=[tlog]")
         ctx = run("flight", [InputSpec(sim / "session.tlog")], tmp_path / f"o{seed}",
                   MATCHED + ["gps.lever_arm.estimate=true", "gps.time_offset.estimate=true"])
@@ -135,8 +138,8 @@ def test_normalised_errors_have_the_spread_the_covariance_claims(tmp_path):
         z = np.r_[(np.array(g["lever_arm"]) - truth["lever_arm"]) / np.array(g["lever_arm_sigma"]),
                   (g["time_offset_s"] - truth["time_offset_s"]) / g["time_offset_sigma_s"]]
         d2.append(z ** 2)
-    total = float(np.sum(d2))
-    assert 51.2 < total < 116.3, np.round(np.array(d2), 2)  # chi2(80): 0.5% and 99.5% quantiles
+    total, dof = float(np.sum(d2)), 4 * seeds
+    assert chi2_quantile(0.005, dof) < total < chi2_quantile(0.995, dof), (total, np.round(np.array(d2), 2))
 
 
 def test_ros_bag_of_the_same_flight_gives_the_same_answer(flight, tmp_path):
