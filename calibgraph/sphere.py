@@ -80,3 +80,12 @@ def missing_text(axes: list[str], cone_deg: float) -> str:
     """'no samples within 30° of body -z (upside down) or +x (nose down)'."""
     parts = [f"{a} ({ADVICE[a]})" for a in axes]
     return f"no samples within {cone_deg:g}° of body " + ", ".join(parts)
+
+
+def pose_faces(directions: np.ndarray) -> np.ndarray:
+    """For vectors (n x 3): the face of a cube each points through (0..5 for +x, -x, +y, -y,
+    +z, -z): the axis of its largest component and that component's sign."""
+    d = np.asarray(directions, float)
+    axis = np.argmax(np.abs(d), axis=1)
+    negative = d[np.arange(len(d)), axis] < 0
+    return 2 * axis + negative

@@ -73,7 +73,7 @@ from pydantic import Field, model_validator
 
 from calibgraph.config import Strict, load_raw, validate
 from calibgraph.output import atomic_directory, dump_yaml
-from calibgraph.simulation.flight import Sinusoids, matrix_to_quat, quantise, random_walk, rpy_matrix
+from calibgraph.simulation.flight import Sinusoids, imu_readings, matrix_to_quat, rpy_matrix
 
 ALIAS = "simulate_camera"
 START_NS = 1_700_000_000_000_000_000  # IMU-clock ns of t = 0 (2023-11-14)
@@ -770,13 +770,7 @@ def simulate_camera(cfg: CameraSimulateConfig | None = None) -> CameraSession:
         f = np.sum(f.reshape(n, _GAUSS_NODES, 3) * weights, axis=1)
     else:
         om, f, _ = path.imu(t)
-    dt = np.diff(t)
-    b_a = random_walk(rng_imu, imu.accel_bias_start, imu.accel_random_walk, dt)
-    b_g = random_walk(rng_imu, imu.gyro_bias_start, imu.gyro_random_walk, dt)
-    n_a = rng_imu.normal(size=(n, 3)) * imu.accel_noise_density * math.sqrt(imu.rate_hz)
-    n_g = rng_imu.normal(size=(n, 3)) * imu.gyro_noise_density * math.sqrt(imu.rate_hz)
-    accel = quantise(f + b_a + n_a, imu.accel_lsb)
-    gyro = quantise(om + b_g + n_g, imu.gyro_lsb)
+    accel, gyro, b_a, b_g = imu_readings(rng_imu, t, f, om, imu)
 
     c = cfg.camera
     period_ns = int(round(1e9 / c.rate_hz))

@@ -123,7 +123,7 @@ import math
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Sequence
+from typing import Any, Literal, Sequence
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -621,6 +621,20 @@ def quantise(x: np.ndarray, lsb: float) -> np.ndarray:
     return x if lsb <= 0 else np.round(x / lsb) * lsb
 
 
+def imu_readings(rng: np.random.Generator, t: np.ndarray, force: np.ndarray, rate: np.ndarray, imu: Any
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """An IMU's readings of the true specific force and body rate at its samples ``t``:
+    ``accel = q(f + b_a(t) + n_a)``, ``gyro = q(omega + b_g(t) + n_g)``, the biases random walks
+    from ``imu.*_bias_start`` (``*_random_walk`` per sqrt(s)), the noise white of ``*_noise_density``
+    sqrt(rate_hz), q the rounding to ``*_lsb``. Returns accel, gyro, b_a, b_g."""
+    dt = np.diff(t)
+    b_a = random_walk(rng, imu.accel_bias_start, imu.accel_random_walk, dt)
+    b_g = random_walk(rng, imu.gyro_bias_start, imu.gyro_random_walk, dt)
+    n_a = rng.normal(size=(len(t), 3)) * imu.accel_noise_density * math.sqrt(imu.rate_hz)
+    n_g = rng.normal(size=(len(t), 3)) * imu.gyro_noise_density * math.sqrt(imu.rate_hz)
+    return quantise(force + b_a + n_a, imu.accel_lsb), quantise(rate + b_g + n_g, imu.gyro_lsb), b_a, b_g
+
+
 @dataclass(frozen=True)
 class BiasTrack:
     """A bias process b(t): a random walk at knots, piecewise linear between (the GPS position bias
@@ -965,13 +979,7 @@ def simulate_flight(cfg: FlightSimulateConfig | None = None) -> FlightSession:
         f_true, w_true = interval_means(path, instants)
     else:
         f_true, w_true = st.f_b.copy(), st.omega.copy()
-    dt = np.diff(t)
-    b_a = random_walk(rng_imu, imu.accel_bias_start, imu.accel_random_walk, dt)
-    b_g = random_walk(rng_imu, imu.gyro_bias_start, imu.gyro_random_walk, dt)
-    n_a = rng_imu.normal(size=(len(t), 3)) * imu.accel_noise_density * math.sqrt(imu.rate_hz)
-    n_g = rng_imu.normal(size=(len(t), 3)) * imu.gyro_noise_density * math.sqrt(imu.rate_hz)
-    accel = quantise(f_true + b_a + n_a, imu.accel_lsb)
-    gyro = quantise(w_true + b_g + n_g, imu.gyro_lsb)
+    accel, gyro, b_a, b_g = imu_readings(rng_imu, t, f_true, w_true, imu)
 
     gps_t = gps_stamps(rng_clock, gps.rate_hz, cfg.duration_s, gps.time_offset_s)
     tau = gps_t - gps.time_offset_s

@@ -26,7 +26,8 @@ from calibgraph.config import Strict, load_raw, validate
 from calibgraph.errors import ConfigError
 from calibgraph.output import atomic_directory, dump_yaml
 from calibgraph.rotation import exp_so3, log_so3, random_rotation
-from calibgraph.simulation.motion import PoseMotion, draw_motion
+from calibgraph.simulation.flight import quantise, random_walk
+from calibgraph.simulation.motion import draw_motion
 
 
 class TriadTruth(Strict):
@@ -197,21 +198,10 @@ def _sample_times(sensor: TriadTruth, rate_hz: float, end: float) -> np.ndarray:
     return sensor.phase_s + np.arange(int(np.floor((end - sensor.phase_s) * rate)) + 1) / rate
 
 
-def _bias(rng: np.random.Generator, b: np.ndarray, walk: float, t: np.ndarray) -> np.ndarray:
-    """``b(t)``: a random walk from ``b`` of ``walk`` per sqrt(s), at the instants ``t``."""
-    steps = rng.normal(size=(len(t), 3)) * walk * np.sqrt(np.diff(t, prepend=t[0]))[:, None]
-    return b + np.cumsum(steps, axis=0)
-
-
 def _read(true: TriadTruth, model: "TrueTriad", value: np.ndarray, bias: np.ndarray, noise: np.ndarray,
           counts: bool) -> np.ndarray:
-    """Raw readings ``b(t) + (T K)^-1 (value + noise)``, rounded to the sensor's step."""
-    raw = model.raw(value + noise) - model.b + bias
-    if counts:
-        return np.round(raw)
-    if true.quantum > 0:
-        return np.round(raw / true.quantum) * true.quantum
-    return raw
+    """Raw readings ``b(t) + (T K)^-1 (value + noise)``, rounded to the sensor's step (counts: 1)."""
+    return quantise(model.raw(value + noise) - model.b + bias, 1.0 if counts else true.quantum)
 
 
 def _still_mean(t: np.ndarray, bias: np.ndarray, still: list[tuple[float, float]]) -> np.ndarray:
@@ -240,8 +230,8 @@ def simulate_session(cfg: SimulateConfig) -> Session:
     counts = cfg.units == "counts"
     noise_a = rng.normal(scale=a.noise_sigma, size=force.shape)
     noise_g = rng.normal(scale=g.noise_sigma, size=omega.shape)
-    bias_a = _bias(walks, accel_true.b, a.bias_walk, ta)
-    bias_g = _bias(walks, gyro_true.b, g.bias_walk, tg)
+    bias_a = random_walk(walks, accel_true.b, a.bias_walk, np.diff(ta))
+    bias_g = random_walk(walks, gyro_true.b, g.bias_walk, np.diff(tg))
     accel = _read(a, accel_true, force, bias_a, noise_a, counts)
     gyro = _read(g, gyro_true, omega, bias_g, noise_g, counts)
     still = motion.still_periods()

@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <cmath>
 #include <thread>
-#include <type_traits>
 #include <vector>
 #include <unsupported/Eigen/AutoDiff>
 
@@ -104,23 +103,21 @@ Vec3<S> mid_rate(const double* t, std::int64_t k, std::int64_t n, const Vec3<S> 
   return out;
 }
 
-// Integrate the calibrated rate of samples [first, last] of a recording of n samples, each
-// sample's rate computed once (a window of four slides along).
-template <typename S>
-Quat<S> integrate_span(const double* t, const double* raw, std::int64_t n, std::int64_t first, std::int64_t last,
-                       const Calibration<S>& cal, double* q_out = nullptr) {
+// Integrate the calibrated rate over samples [first, last] of a recording of n samples, each
+// sample's rate computed once (a window of four slides along), calling visit(k, q) at every
+// sample k with q = R(first -> k) (the identity at k = first).
+template <typename S, typename Visit>
+void integrate_span(const double* t, const double* raw, std::int64_t n, std::int64_t first, std::int64_t last,
+                    const Calibration<S>& cal, Visit&& visit) {
   Quat<S> q(S(1), S(0), S(0), S(0));
   auto rate = [&](std::int64_t k) { return k >= 0 && k < n ? cal.rate(raw + 3 * k) : Vec3<S>(Vec3<S>::Zero()); };
   Vec3<S> w[4] = {rate(first - 1), rate(first), rate(first + 1), rate(first + 2)};
+  visit(first, q);
   for (std::int64_t k = first; k < last; ++k) {
     q = rk4_step<S>(q, w[1], mid_rate<S>(t, k, n, w), w[2], t[k + 1] - t[k]);
-    if constexpr (std::is_same_v<S, double>) {
-      if (q_out != nullptr)
-        for (int i = 0; i < 4; ++i) q_out[4 * (k + 1 - first) + i] = q[i];
-    }
+    visit(k + 1, q);
     w[0] = w[1], w[1] = w[2], w[2] = w[3], w[3] = rate(k + 3);
   }
-  return q;
 }
 
 // The map M of a pair, u_{i+1} = M u_i, for the gravity directions u_i, u_{i+1} averaged over
@@ -133,19 +130,12 @@ template <typename S>
 Mat3<S> pair_map(const double* t, const double* raw, std::int64_t n, std::int64_t first, std::int64_t begin,
                  std::int64_t end, std::int64_t last, const Calibration<S>& cal) {
   Mat3<S> mean_a = Mat3<S>::Zero(), mean_b = Mat3<S>::Zero();
-  Quat<S> q(S(1), S(0), S(0), S(0));
-  auto rate = [&](std::int64_t k) { return k >= 0 && k < n ? cal.rate(raw + 3 * k) : Vec3<S>(Vec3<S>::Zero()); };
-  Vec3<S> w[4] = {rate(first - 1), rate(first), rate(first + 1), rate(first + 2)};
-  for (std::int64_t k = first;; ++k) {
-    if (k <= begin || k >= end) {
-      const Mat3<S> Rt = rotation<S>(q).transpose();
-      if (k <= begin) mean_a += Rt;
-      if (k >= end) mean_b += Rt;
-    }
-    if (k == last) break;
-    q = rk4_step<S>(q, w[1], mid_rate<S>(t, k, n, w), w[2], t[k + 1] - t[k]);
-    w[0] = w[1], w[1] = w[2], w[2] = w[3], w[3] = rate(k + 3);
-  }
+  integrate_span<S>(t, raw, n, first, last, cal, [&](std::int64_t k, const Quat<S>& q) {
+    if (k > begin && k < end) return;  // the gap
+    const Mat3<S> Rt = rotation<S>(q).transpose();
+    if (k <= begin) mean_a += Rt;
+    if (k >= end) mean_b += Rt;
+  });
   mean_a /= S(double(begin - first + 1));
   mean_b /= S(double(last - end + 1));
   if (first == begin) return mean_b;  // mean_a is the identity
@@ -154,8 +144,9 @@ Mat3<S> pair_map(const double* t, const double* raw, std::int64_t n, std::int64_
 
 template <int N>
 void pair_jacobians(const double* t, const double* raw, std::int64_t n, const std::int64_t* first,
-                    const std::int64_t* begin, const std::int64_t* end, const std::int64_t* last, std::size_t pairs, const double* u0, const double* u1, const double* theta,
-                    const double* basis, std::size_t m, double* r, double* jac, double* rot) {
+                    const std::int64_t* begin, const std::int64_t* end, const std::int64_t* last, std::size_t pairs,
+                    const double* u0, const double* u1, const double* theta, const double* basis, std::size_t m,
+                    double* r, double* jac, double* rot) {
   using D = Dual<N>;
   D th[N];
   for (int k = 0; k < N; ++k) th[k] = D(theta[k], N, k);
@@ -239,12 +230,12 @@ void gyro_pair_residuals(const double* t, const double* raw, std::size_t samples
 
 void integrate_attitude(const double* t, const double* raw, std::size_t n, const double* theta,
                         const double* basis, std::size_t m, double* q_out) {
+  if (n == 0) return;
   const Calibration<double> cal = calibration<double>(theta, basis, m);
-  q_out[0] = 1.0, q_out[1] = q_out[2] = q_out[3] = 0.0;
-  if (n > 1) {
-    const auto count = static_cast<std::int64_t>(n);
-    integrate_span<double>(t, raw, count, 0, count - 1, cal, q_out);
-  }
+  const auto count = static_cast<std::int64_t>(n);
+  integrate_span<double>(t, raw, count, 0, count - 1, cal, [&](std::int64_t k, const Quat<double>& q) {
+    for (int i = 0; i < 4; ++i) q_out[4 * k + i] = q[i];
+  });
 }
 
 }  // namespace calibgraph

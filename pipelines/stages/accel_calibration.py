@@ -24,10 +24,11 @@ from calibgraph.dataset import Stream
 from calibgraph.errors import ConfigError, ObservabilityError
 from calibgraph.factors import Binding, get_factor
 from calibgraph.factors.robust import RowKernel
-from calibgraph.statistics import chi2_quantile, global_test, interval_variance_factor
+from calibgraph.statistics import chi2_quantile, interval_variance_factor
 from calibgraph.factors.triad_norm import TriadNormFactor
 from calibgraph.graph import Graph
 from calibgraph.solver import SolveResult
+from calibgraph.sphere import pose_faces
 from calibgraph.triad import CalibratedTriad, TriadModel
 from calibgraph.pipelines.stages.static_detection import StaticDetector, StaticIntervals
 
@@ -205,9 +206,8 @@ def gravity_covariance(theta: np.ndarray, gravity: float, sigma: float, mask: np
 def faces_up(force: np.ndarray, group: np.ndarray) -> int:
     """How many of the six faces (+-x, +-y, +-z) the poses turn up: a pose's face is the axis
     nearest its mean specific force (up: the force a still sensor reads points up)."""
-    mean = np.stack([np.bincount(group, weights=force[:, j]) for j in range(3)], axis=1)
-    axis = np.argmax(np.abs(mean), axis=1)
-    return len(set(zip(axis.tolist(), (mean[np.arange(len(mean)), axis] > 0).tolist())))
+    total = np.stack([np.bincount(group, weights=force[:, j]) for j in range(3)], axis=1)
+    return len(np.unique(pose_faces(total)))
 
 
 def dropped_summary(candidates: list[tuple[float, StaticIntervals]], kept: StaticIntervals, static: Any) -> str:
@@ -231,21 +231,25 @@ def dropped_summary(candidates: list[tuple[float, StaticIntervals]], kept: Stati
 class _Candidate:
     """One detection of the sweep, solved and assessed."""
 
-    multiplier: float
     intervals: StaticIntervals
     result: SolveResult
     key: int
     rows: np.ndarray
-    row_sigma: np.ndarray
+    row_sigma: np.ndarray  # at the calibrated noise
     theta: np.ndarray
-    variance_factor: float
-    sample_factor: float
-    cov_free: np.ndarray
+    noise_sigma: float  # m/s^2 per sample, calibrated
+    poses_factor: float  # the poses' means' variance factor, as estimated
+    poses_dof: int
+    cov: np.ndarray  # the free components' covariance at the noise model, before any factor
     entry: SweepEntry
-    noise_sigma: float = 0.0  # m/s^2 per sample, calibrated
-    poses_factor: float = 1.0  # the poses' means' variance factor, as estimated
-    poses_dof: int = 0
-    cov_unscaled: np.ndarray | None = None
+
+    @property
+    def variance_factor(self) -> float:
+        return max(1.0, self.poses_factor)
+
+    @property
+    def cov_free(self) -> np.ndarray:
+        return self.cov * self.variance_factor
 
 
 def choose(done: list[_Candidate]) -> _Candidate:
@@ -257,25 +261,24 @@ def choose(done: list[_Candidate]) -> _Candidate:
     common = max(1.0, min(c.poses_factor for c in done))
     for c in done:
         own = c.poses_factor * c.poses_dof > chi2_quantile(0.99, c.poses_dof) * common if c.poses_dof > 0 else False
-        sign, log_det = np.linalg.slogdet(c.cov_unscaled * (max(1.0, c.poses_factor) if own else common))
+        sign, log_det = np.linalg.slogdet(c.cov * (c.variance_factor if own else common))
         c.entry.log_det = float(log_det) if sign > 0 else float("inf")
     return min(done, key=lambda c: c.entry.log_det)
 
 
 def _assess(m: float, intervals: StaticIntervals, result: SolveResult, key: int, rows: np.ndarray,
-            row_sigma: np.ndarray, ratio: float, group: np.ndarray, theta: np.ndarray, params: int, gravity: float,
-            accel: Any, kernel: RowKernel) -> _Candidate:
-    """How well a detection determines the calibration: its covariance, scaled by the a-posteriori
-    variance factor where the 99 % global test rejects the noise model; ``ratio``: the calibrated
-    noise over the ``row_sigma`` the solve used.
+            row_sigma: np.ndarray, ratio: float, noise_sigma: float, group: np.ndarray, theta: np.ndarray,
+            params: int, gravity: float, accel: Any, kernel: RowKernel) -> _Candidate:
+    """How well a detection determines the calibration; ``ratio``: the calibrated noise over the
+    ``row_sigma`` (and ``noise_sigma``) the solve used.
 
-    In ``sample`` mode the factor is the poses' means' (each pose's mean residual against
+    In ``sample`` mode the variance factor is the poses' means' (each pose's mean residual against
     ``sigma / sqrt(n)``, with ``len(intervals) - params`` dof), applied wherever it exceeds 1: hand
     tremor and vibration make single samples scatter more than the still start did, and they
     average out within a pose only in part (a 4 Hz tremor over 1 s leaves a mean about its own
     size); only the poses' means determine the calibration, and their scatter says how well. With
     some 20 dof a 99 % test would pass factors up to 1.8, so the factor is not left to the test.
-    The single samples' factor is kept for the summary.
+    The single samples' factor is kept for the summary (``SweepEntry.cost_per_residual``).
     """
     sigma = row_sigma * ratio
     residuals = gravity - np.linalg.norm(MODEL.apply(theta, rows), axis=1)
@@ -285,13 +288,10 @@ def _assess(m: float, intervals: StaticIntervals, result: SolveResult, key: int,
         poses, poses_dof = interval_variance_factor(residuals, sigma, group, params, kernel), len(intervals) - params
     else:  # the rows are the poses' means
         poses, poses_dof = sample_factor, dof
-    factor = max(1.0, poses)
-    cov = result.covariance(key) * ratio**2
-    cov_free = cov * factor
-    entry = SweepEntry(m, len(intervals), len(rows), sample_factor, float(np.sqrt(np.mean(residuals**2))), factor,
-                       None, faces_up(MODEL.apply(theta, rows), group))
-    return _Candidate(m, intervals, result, key, rows, sigma, theta, factor, sample_factor, cov_free, entry,
-                      poses_factor=poses, poses_dof=poses_dof, cov_unscaled=cov)
+    entry = SweepEntry(m, len(intervals), len(rows), sample_factor, float(np.sqrt(np.mean(residuals**2))),
+                       max(1.0, poses), None, faces_up(MODEL.apply(theta, rows), group))
+    return _Candidate(intervals, result, key, rows, sigma, theta, noise_sigma * ratio, poses, poses_dof,
+                      result.covariance(key) * ratio**2, entry)
 
 
 def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver: Any, gravity_sigma: float = 0.0,
@@ -342,8 +342,8 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
         # units, so take it again through this calibration (K is 1 +- a few %: chi-square 4 % off)
         ratio = (float(np.std(np.linalg.norm(MODEL.apply(theta, x[: detector.init_end]), axis=1), ddof=1)) / sigma
                  if auto else 1.0)
-        c = _assess(m, intervals, result, key, rows, row_sigma, ratio, group, theta, params, gravity, accel, kernel)
-        c.noise_sigma = sigma * ratio
+        c = _assess(m, intervals, result, key, rows, row_sigma, ratio, sigma, group, theta, params, gravity, accel,
+                    kernel)
         sweep.append(c.entry)
         done.append(c)
     best = choose(done)
@@ -354,7 +354,8 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
             log.info("  multiplier %4.1f: %2d intervals, %5d residuals, cost/residual %.4g, rms %.3g m/s^2, variance "
                      "factor %.3g, log det %.2f", e.multiplier, e.intervals, e.residuals, e.cost_per_residual, e.rms,
                      e.variance_factor, e.log_det)
-    m, intervals, result, key, rows, theta = best.multiplier, best.intervals, best.result, best.key, best.rows, best.theta
+    m, intervals, result, key = best.entry.multiplier, best.intervals, best.result, best.key
+    rows, theta = best.rows, best.theta
     row_sigma, variance_factor, sigma = best.row_sigma, best.variance_factor, best.noise_sigma
     if len(rows) - params <= 0:
         raise ObservabilityError(f"{stream.path}: {len(rows)} residuals for {params} parameters")
@@ -369,12 +370,13 @@ def calibrate(stream: Stream, *, gravity: float, static: Any, accel: Any, solver
     summary = dropped_summary(candidates, intervals, static)
     if summary:
         log.warning("accelerometer: %s", summary)
-    if best.sample_factor > 2.0 and variance_factor < best.sample_factor:
+    sample_factor = best.entry.cost_per_residual
+    if sample_factor > 2.0 and variance_factor < sample_factor:
         log.info("accelerometer: the residuals of single samples are %.3g x the still start's noise (tremor or "
                  "vibration in the poses), while the poses' means agree with the noise model (factor %.3g): the "
-                 "covariance is from the poses' means", best.sample_factor, variance_factor)
+                 "covariance is from the poses' means", sample_factor, variance_factor)
     return AccelResult(
         phys, phys_cov, prescale, intervals, after, before, sigma, variance_factor, sweep,
         result.iterations, result.converged, accel.residual, gravity, detector,
-        theta[mask], mask, rows, row_sigma, kernel, gravity_sigma, gravity_source, best.sample_factor,
+        theta[mask], mask, rows, row_sigma, kernel, gravity_sigma, gravity_source, sample_factor,
     )

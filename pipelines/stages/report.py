@@ -21,6 +21,7 @@ import numpy as np
 from calibgraph import svgplot
 from calibgraph.dataset import Stream
 from calibgraph.pipelines.base import ReportSection
+from calibgraph.sphere import pose_faces
 from calibgraph.svgplot import Figure
 
 COLORS = svgplot.COLORS[:3]  # x, y, z
@@ -155,15 +156,6 @@ def figure_sweep(result) -> Figure:
 
 
 FACES = ("+x", "−x", "+y", "−y", "+z", "−z")
-
-
-def pose_faces(directions: np.ndarray) -> np.ndarray:
-    """For unit vectors (n x 3): the face of a cube each points through (0..5 for +x, -x, +y, -y,
-    +z, -z): the axis of its largest component and that component's sign."""
-    d = np.asarray(directions, float)
-    axis = np.argmax(np.abs(d), axis=1)
-    negative = d[np.arange(len(d)), axis] < 0
-    return 2 * axis + negative
 
 
 def figure_pose_faces(stream: Stream, result) -> Figure:
