@@ -183,3 +183,11 @@ def test_a_threshold_too_low_for_the_tremor_is_said_in_one_line(tmp_path, caplog
     lines = [r.getMessage() for r in caplog.records if "still period" in r.getMessage()]
     assert len(lines) == 1 and "shorter than static.min_duration" in lines[0], lines
     assert len(ctx.results["accelerometer"].intervals) < 30
+
+
+@pytest.mark.parametrize("config", ["simulate_imu", "simulate_mag"])
+def test_a_tremor_band_that_is_not_one_is_refused(run_calibgraph, tmp_path, config):
+    done = run_calibgraph(["simulate", config, "--out", str(tmp_path / "sim"), "--set", "realism.tremor_hz=[12,4]"],
+                          tmp_path)
+    assert done.returncode == 2 and "tremor_hz: give [low, high] with 0 < low < high" in done.stderr
+    assert not (tmp_path / "sim").exists()

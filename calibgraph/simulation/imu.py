@@ -20,14 +20,14 @@ from pathlib import Path
 from typing import Literal, Sequence
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from calibgraph.config import Strict, load_raw, validate
 from calibgraph.errors import ConfigError
 from calibgraph.output import atomic_directory, dump_yaml
 from calibgraph.rotation import exp_so3, log_so3, random_rotation
 from calibgraph.simulation.flight import quantise, random_walk
-from calibgraph.simulation.motion import draw_motion
+from calibgraph.simulation.motion import check_band, draw_motion
 
 
 class TriadTruth(Strict):
@@ -65,6 +65,8 @@ class Realism(Strict):
     tremor_hz: tuple[float, float] = Field((4.0, 12.0), description="the tremor's band, Hz (hands: 4-12)")
     pivot_m: float = Field(0.1, ge=0, le=1, description="the sensor is turned about a point this far from it, m "
                                                         "(a wrist: 0.05-0.15; 0: about its own origin)")
+
+    _band = field_validator("tremor_hz")(classmethod(lambda cls, v: check_band(v)))
 
 
 class SimulateConfig(Strict):

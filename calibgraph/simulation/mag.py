@@ -41,13 +41,14 @@ from pathlib import Path
 from typing import Literal, Sequence
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from calibgraph.config import Strict, load_raw, validate
 from calibgraph.exports import GAUSS_PER
 from calibgraph.output import atomic_directory, dump_yaml
 from calibgraph.rotation import exp_so3, log_so3, random_rotation
 from calibgraph.simulation.imu import TrueTriad, pose_path, true_triad
+from calibgraph.simulation.motion import check_band
 
 
 
@@ -69,11 +70,7 @@ class MagRealism(Strict):
     bias_walk: float = Field(0.0, ge=0)  # hard iron random walk, field units per sqrt(s)
     quantum: float = Field(0.0, ge=0)  # raw readings rounded to this step (raw units; 0: not rounded)
 
-    @model_validator(mode="after")
-    def _band(self):
-        if not 0 < self.tremor_hz[0] < self.tremor_hz[1]:
-            raise ValueError("tremor_hz: give [low, high] with 0 < low < high")
-        return self
+    _band = field_validator("tremor_hz")(classmethod(lambda cls, v: check_band(v)))
 
 
 class MagSimulateConfig(Strict):

@@ -35,6 +35,13 @@ _FADE_S = 0.5  # s over which the tremor fades in when the hand picks the sensor
 _TONES = 6  # sinusoids per axis of the tremor
 
 
+def check_band(band: tuple[float, float]) -> tuple[float, float]:
+    """A tremor band ``[low, high]`` in Hz, ``0 < low < high`` (a config validator's check)."""
+    if not 0 < band[0] < band[1]:
+        raise ValueError("tremor_hz: give [low, high] with 0 < low < high")
+    return band
+
+
 @dataclass(frozen=True)
 class Tremor:
     """Sums of sinusoids per axis: ``x_j(t) = sum_k A_jk sin(2 pi f_jk t + p_jk)``, on after ``start``."""
