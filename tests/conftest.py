@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import shutil
 import subprocess
 import sys
@@ -16,6 +17,24 @@ SIMULATE_CONFIG = REPO / "configs" / "simulate_imu.yaml"
 # A short session (about 50 s) that still gives 14 static intervals; run it with SHORT_RUN.
 SHORT_SESSION = ("poses=14", "init_duration=10")
 SHORT_RUN = ("--set", "static.init_duration=10")
+
+
+def _logging_restored():
+    """Put the root's level and the ``calibgraph`` logger back as they were: a test or a module's
+    fixture that quiets ``calibgraph`` (or runs the CLI in-process, which sets the root's level) must
+    not hide the INFO lines a later test in the same worker asserts on."""
+    root, ours = logging.getLogger(), logging.getLogger("calibgraph")
+    root_level, saved = root.level, (ours.level, ours.propagate, ours.handlers[:])
+    yield
+    root.setLevel(root_level)  # the root's handlers are pytest's own, added and removed per phase
+    ours.setLevel(saved[0])
+    ours.propagate = saved[1]
+    ours.handlers[:] = saved[2]
+
+
+_restore_logging_per_module = pytest.fixture(scope="module", autouse=True, name="_restore_logging_per_module")(
+    _logging_restored)
+_restore_logging_per_test = pytest.fixture(autouse=True, name="_restore_logging_per_test")(_logging_restored)
 
 
 @pytest.fixture(scope="session")

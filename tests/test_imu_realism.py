@@ -145,7 +145,7 @@ def test_hand_held_sessions_keep_every_pose(tmp_path, caplog):
     for seed in range(6):
         inputs, truth, out = _session(tmp_path, 400 + seed, HAND)
         caplog.clear()
-        with caplog.at_level(logging.INFO):
+        with caplog.at_level(logging.INFO, logger="calibgraph"):
             ctx = run("imu_intrinsics", inputs, out / "res", ["static.init_duration=20", "report.plots=false"])
         acc, gyro = ctx.results["accelerometer"], ctx.results["gyroscope"]
         assert len(acc.intervals) >= 30, [(e.multiplier, e.intervals) for e in acc.sweep]
