@@ -23,7 +23,8 @@ C++ Levenberg-Marquardt on the same problem.
    CustomFactor call taken apart, an LM iteration taken apart, the sparse solve, the covariance
    recovery (``calibgraph.graph.Covariances``), preintegration.
 
-Simulating the flights is not timed (they are kept in ``--work`` and reused). Timings are the best of
+Simulating a flight is timed apart, when it is simulated (``--fresh``, or a new ``--work``): its
+time and how many times faster than the flight it is. Flights are kept in ``--work`` and reused. Timings are the best of
 ``--repeat`` runs; other processes on the machine slow them (the load average is printed).
 """
 
@@ -239,7 +240,11 @@ def simulate(work: Path, minutes: float, fresh: bool, aiding: bool = False) -> P
     want = f"{' '.join(overrides)} calibgraph {__version__}"
     log = folder / ("session.bag" if aiding else "session.tlog")
     if fresh or not log.exists() or not stamp.exists() or stamp.read_text() != want:
+        t0 = perf_counter()
         simulate_flight_from_config("simulate_flight", folder, overrides)
+        took = perf_counter() - t0
+        print(f"simulated {name} ({log.name}, truth and files) in {took:.1f} s, "
+              f"{60 * minutes / took:.0f}x faster than the flight")
         stamp.write_text(want)
     return log
 
