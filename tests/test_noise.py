@@ -163,16 +163,17 @@ def test_a_term_the_log_cannot_hold_is_zero_and_not_resolved():
     assert fit.sigma["random_walk"] > 0 and fit.sigma["flicker"] > 0
 
 
-def test_fast_for_long_logs():
-    """An hour of 1 kHz three-axis data: the Allan deviation at every tau in seconds
-    (bench/noise.py times it against allantools)."""
-    import time
-
+def test_an_hour_of_1khz_data():
+    """An hour of 1 kHz three-axis white noise: the Allan deviation of the shortest tau is the
+    noise's sigma on each axis, and the longest tau is still resolved (its speed is
+    bench/noise.py's, against allantools)."""
     y = np.random.default_rng(1).standard_normal((3_600_000, 3))
-    start = time.perf_counter()
     av = allan.overlapping_avar(y, 1000.0)
-    assert time.perf_counter() - start < 60.0  # a few seconds unloaded; generous for a busy test machine
     assert av.adev[0] == pytest.approx(np.ones(3), rel=0.01)
+    # white noise: adev(tau) = sigma / sqrt(tau * rate); at 10 s, 360 clusters scatter it some 4 %
+    assert av.tau[-1] > 300.0
+    i = int(np.argmin(np.abs(av.tau - 10.0)))
+    np.testing.assert_allclose(av.adev[i], 1.0 / np.sqrt(av.tau[i] * 1000.0), rtol=0.15)
 
 
 # --- the pipeline -----------------------------------------------------------------------------
