@@ -271,6 +271,7 @@ def load_problem(tlog: Path, minutes: float) -> Problem:
     times["data+start"] = perf_counter() - t0
     data, start = ctx.results["flight_data"], ctx.results["flight_start"]
     from calibgraph.pipelines.stages import flight_graph
+    from calibgraph.preintegration import segments
 
     plain = flight_graph.preintegrate
 
@@ -278,8 +279,7 @@ def load_problem(tlog: Path, minutes: float) -> Problem:
         t0 = perf_counter()
         out = plain(data, keyframes, *args, **kwargs)
         times["preintegrate()"] = perf_counter() - t0
-        times["segments"] = len(np.unique(np.r_[data.t[(data.t > keyframes[0]) & (data.t < keyframes[-1])],
-                                                keyframes])) - 1
+        times["segments"] = len(segments(data.t, keyframes).dt)
         return out
 
     with patched(flight_graph, "preintegrate", timed_preintegrate):

@@ -37,6 +37,7 @@ from calibgraph.factors.robust import RowKernel
 from calibgraph.pipelines.stages.camera_calibration import View
 from calibgraph.pipelines.stages.camera_imu_data import ImuData
 from calibgraph.pipelines.stages.camera_imu_init import Start
+from calibgraph.preintegration import per_interval, segments
 from calibgraph.solver import SolveResult, levenberg_marquardt
 
 log = logging.getLogger("calibgraph")
@@ -106,23 +107,14 @@ def preintegrate(imu: ImuData, keyframes: np.ndarray, params, bias: gtsam.imuBia
     interpolating averaged readings to the midpoint instead (the flight graph's
     :func:`~calibgraph.pipelines.stages.flight_graph.preintegrate`) would make the gyro lead by half
     a sample and bias the time offset by as much."""
-    bounds = np.unique(np.r_[imu.t[(imu.t > keyframes[0]) & (imu.t < keyframes[-1])], keyframes])
-    mid = 0.5 * (bounds[1:] + bounds[:-1])
+    seg = segments(imu.t, keyframes)
     if sample == "average":
-        k = np.clip(np.searchsorted(imu.t, mid, side="right") - 1, 0, len(imu.t) - 1)
+        k = np.clip(np.searchsorted(imu.t, seg.mid, side="right") - 1, 0, len(imu.t) - 1)
         acc, gyr = imu.accel[k], imu.gyro[k]
     else:
-        acc, gyr = imu.at(mid)
-    dts = np.diff(bounds)
-    acc = acc + np.cross(0.5 * (gyr - bias.gyroscope()) * dts[:, None], acc - bias.accelerometer())
-    cut = np.searchsorted(bounds, keyframes)
-    pims = []
-    for k in range(len(keyframes) - 1):
-        pim = gtsam.PreintegratedCombinedMeasurements(params, bias)
-        for s in range(cut[k], cut[k + 1]):
-            pim.integrateMeasurement(acc[s], gyr[s], dts[s])
-        pims.append(pim)
-    return pims
+        acc, gyr = imu.at(seg.mid)
+    acc = acc + np.cross(0.5 * (gyr - bias.gyroscope()) * seg.dt[:, None], acc - bias.accelerometer())
+    return per_interval(lambda: gtsam.PreintegratedCombinedMeasurements(params, bias), seg, acc, gyr)
 
 
 def states_from_start(start: Start, cfg) -> States:

@@ -51,6 +51,7 @@ from calibgraph.factors.receiver_clock import ReceiverClockFactor
 from calibgraph.factors.robust import RowKernel
 from calibgraph.errors import ObservabilityError
 from calibgraph.graph import Covariances, Graph, gtsam_ordering
+from calibgraph.preintegration import per_interval, segments
 from calibgraph.pipelines.stages.flight_data import FlightData, interval_mean
 from calibgraph.pipelines.stages.flight_init import Start
 from calibgraph.pipelines.stages.flight_sensors import Aiding, by_keyframe, nearest_keyframe
@@ -138,18 +139,9 @@ def preintegrate(data: FlightData, keyframes: np.ndarray, params: gtsam.Preinteg
     sample, and GTSAM's first-order step (the specific force rotated by the attitude at the
     segment's start) lags by as much: on a noise-free simulated flight the GPS time offset comes
     out within 0.4 ms of the truth, against 2.9 ms with each reading held over its own interval."""
-    bounds = np.unique(np.r_[data.t[(data.t > keyframes[0]) & (data.t < keyframes[-1])], keyframes])
-    mid = 0.5 * (bounds[1:] + bounds[:-1])
-    acc, gyr = data.imu_at(mid)
-    dts = np.diff(bounds)
-    cut = np.searchsorted(bounds, keyframes)
-    pims = []
-    for k in range(len(keyframes) - 1):
-        pim = gtsam.PreintegratedImuMeasurements(params, bias)
-        for s in range(cut[k], cut[k + 1]):
-            pim.integrateMeasurement(acc[s], gyr[s], dts[s])
-        pims.append(pim)
-    return pims
+    seg = segments(data.t, keyframes)
+    acc, gyr = data.imu_at(seg.mid)
+    return per_interval(lambda: gtsam.PreintegratedImuMeasurements(params, bias), seg, acc, gyr)
 
 
 def force_rate(data: FlightData, t: np.ndarray, half: float = 0.1) -> np.ndarray:
