@@ -143,30 +143,43 @@ def _cmd_simulate(args) -> int:
     for f in files:
         print(f)
     if raw.get("simulate") == "magnetometer_session":
-        table = next((f for f in files if f.suffix == ".txt"), None)
-        if table is not None:
-            print(f"next: calibgraph run magnetometer --input {table} --out {args.out}-out")
+        print(f"next: {mag_next_command(files, args.out)}")
     else:
         print(f"next: {imu_next_command(files, args.out)}")
     return 0
 
 
+def mag_next_command(files: list, out) -> str:
+    """The ``calibgraph run magnetometer`` line for a simulated magnetometer session's files: its
+    table, with the accelerometer's for the alignment where the motion has poses (else the tlog),
+    and the still start of the alignment's detector."""
+    return _next_run("magnetometer", files, out, ("accel", "mag"), "mag.txt", "alignment.static.init_duration", 10.0)
+
+
 def imu_next_command(files: list, out) -> str:
     """The ``calibgraph run imu_intrinsics`` line for a simulated IMU session's files: its table
     (or tables, one per sensor on its own clock, else the tlog) and its still start."""
+    return _next_run("imu_intrinsics", files, out, ("accel", "gyro"), "session.txt", "static.init_duration", 30.0)
+
+
+def _next_run(pipeline: str, files: list, out, pair: tuple[str, str], table: str, still_key: str,
+              default_still: float) -> str:
+    """``calibgraph run PIPELINE`` on a simulation's files: a table per sensor of ``pair`` where it
+    wrote them, else its one ``table``, else its tlog; ``--set still_key=`` for a still start other
+    than the pipeline's default (none for hand-turned motion, which has none)."""
     import yaml
 
     names = {Path(f).name: f for f in files}
-    if "session.txt" in names:
-        inputs = f"--input {names['session.txt']}"
-    elif "accel.txt" in names:
-        inputs = f"--input accel={names['accel.txt']} --input gyro={names['gyro.txt']}"
+    if all(f"{sensor}.txt" in names for sensor in pair):
+        inputs = " ".join(f"--input {sensor}={names[f'{sensor}.txt']}" for sensor in pair)
+    elif table in names:
+        inputs = f"--input {names[table]}"
     else:
         inputs = f"--input {names['session.tlog']}"
-    truth = yaml.safe_load(Path(names["truth.yaml"]).read_text(encoding="utf-8"))
-    still = float(truth["config"]["init_duration"])
-    extra = "" if still == 30.0 else f" --set static.init_duration={still:g}"
-    return f"calibgraph run imu_intrinsics {inputs}{extra} --out {out}-out"
+    config = yaml.safe_load(Path(names["truth.yaml"]).read_text(encoding="utf-8"))["config"]
+    still = float(config["init_duration"])
+    keep = config.get("motion") == "hand" or still == default_still
+    return f"calibgraph run {pipeline} {inputs}{'' if keep else f' --set {still_key}={still:g}'} --out {out}-out"
 
 
 def _cmd_factors(args) -> int:

@@ -121,6 +121,25 @@ def imu_tlog(
     return write_tlog(path, zip((start_unix + t).tolist(), msgs), mav=mav)
 
 
+def highres_imu_own_clocks(path: Path, sensors: dict[str, tuple[np.ndarray, np.ndarray]], *,
+                           start_unix: float = 1.7e9) -> int:
+    """Write a tlog of HIGHRES_IMU with each sensor on its own clock: ``sensors`` maps ``accel``,
+    ``gyro`` or ``mag`` to its ``(t (N,) s since start, values (N, 3) SI / gauss)``; each sample is
+    a message with only that sensor's ``fields_updated`` bits (0-2 accel, 3-5 gyro, 6-8 mag), in time
+    order (the given sensors' order on a tie). Returns the number of records written."""
+    mav, zero = new_mav(), [0.0, 0.0, 0.0]
+    slot = {"accel": 0, "gyro": 1, "mag": 2}
+    records = []
+    for name, (t, values) in sensors.items():
+        for ti, v in zip(np.asarray(t, np.float64), np.asarray(values, np.float64)):
+            fields = [zero, zero, zero]
+            fields[slot[name]] = v.tolist()
+            records.append((float(ti), mav.highres_imu_encode(int(round(ti * 1e6)), *fields[0], *fields[1], *fields[2],
+                                                              0.0, 0.0, 0.0, 0.0, 0b111 << (3 * slot[name]), 0)))
+    records.sort(key=lambda r: r[0])
+    return write_tlog(path, [(start_unix + t, m) for t, m in records], mav=mav)
+
+
 # --- ArduPilot DataFlash -----------------------------------------------------------------------
 
 DF_HEAD = b"\xa3\x95"

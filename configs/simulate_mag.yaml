@@ -34,3 +34,6 @@ realism:                     # beyond the calibration's model (0: off); hand-hel
   tremor_hz: [4.0, 12.0]     # its band
   bias_walk: 0.0             # the hard iron's random walk, field units per sqrt(s) [1e-4]
   quantum: 0.0               # raw readings rounded to this step, raw units [0.0015 gauss = 0.15 uT]
+  accel_rate_hz: null        # poses: the accelerometer on its own clock at this rate (null: the
+                             # magnetometer's samples) [100-1000; autopilots log them apart]
+  accel_phase_s: 0.0         # its first sample this long after the magnetometer's [0-0.01]

@@ -6,14 +6,18 @@ walking 1e-4 field per sqrt(s), about 0.001 field over the 40 s) the sigmas cove
 drifting bias's truth being its time mean. Where the drift is far beyond the sigma (1e-3 per
 sqrt(s): 0.008 field against a sigma of 0.0002) the sigmas cannot cover it (sum 268 against 180);
 the test asserts the pipeline says so: the block test's variance factor is > 1 and applied in
-every session."""
+every session. With the accelerometer on its own clock (its own rate and phase, as autopilots log
+them), the alignment still recovers ``R_body_mag`` within its sigmas, from tables and from a tlog."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 
-from calibgraph.simulation.mag import MagSimulateConfig, simulate_mag_session, tremor
+from calibgraph.rotation import log_so3
+from calibgraph.runner import InputSpec, run
+from calibgraph.simulation.mag import MagSimulateConfig, simulate_from_config, simulate_mag_session, tremor
 from calibgraph.statistics import chi2_quantile
 from test_magnetometer import _calibrate  # noqa: E402 (tests/ is on the path)
 
@@ -67,3 +71,39 @@ def test_readings_are_multiples_of_the_lsb():
     steps = s.mag / 0.0015
     assert np.allclose(steps, np.round(steps), atol=1e-6)
     assert len(np.unique(np.round(steps[:, 0]))) > 100  # and not all one value
+
+
+ACCEL_CLOCK = ["motion=poses", "poses=20", "realism.accel_rate_hz=104", "realism.accel_phase_s=0.0037",
+               "outputs=[table, tlog]"]
+
+
+def test_the_accelerometer_on_its_own_clock_is_sampled_on_the_motion(tmp_path):
+    """Its times are its own; its readings are gravity in the orientation at those times (the
+    geodesic between the magnetometer's samples), not the magnetometer's samples held."""
+    s = simulate_mag_session(MagSimulateConfig(seed=2, motion="poses", poses=6, accel_noise=0.0,
+                                               realism={"accel_rate_hz": 104.0, "accel_phase_s": 0.0037}))
+    assert np.allclose(np.diff(s.accel_t), 1 / 104.0) and s.accel_t[0] == pytest.approx(0.0037)
+    assert s.accel_t[-1] <= s.t[-1] and len(s.accel_t) == pytest.approx(len(s.t) * 104 / 50, abs=3)
+    # an independent check: interpolate gravity's direction in the body linearly between the
+    # magnetometer's orientations (good to second order in the step's angle)
+    down = s.rotations[:, 2, :]  # R^T e_z per magnetometer sample
+    expect = np.stack([np.interp(s.accel_t, s.t, down[:, j]) for j in range(3)], axis=1) * -9.80665
+    assert np.max(np.linalg.norm(s.accel - expect, axis=1)) < 5e-3
+    held = -9.80665 * down[np.searchsorted(s.t, s.accel_t, side="right") - 1]
+    assert np.max(np.linalg.norm(s.accel - held, axis=1)) > 0.05  # during the turns they differ
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+def test_alignment_with_the_accelerometer_on_its_own_clock(tmp_path, seed):
+    sim = tmp_path / "sim"
+    simulate_from_config("simulate_mag", sim, [f"seed={seed}", *ACCEL_CLOCK])
+    truth = np.array(yaml.safe_load((sim / "truth.yaml").read_text())["R_body_mag"])
+    for name, inputs in [("tables", [f"accel={sim / 'accel.txt'}", f"mag={sim / 'mag.txt'}"]),
+                         ("tlog", [str(sim / "session.tlog")])]:
+        ctx = run("magnetometer", [InputSpec.parse(i) for i in inputs], tmp_path / name, ["report.plots=false"])
+        accel, align = ctx.results["accel_stream"], ctx.results["alignment"]
+        assert np.median(np.diff(accel.t)) == pytest.approx(1 / 104.0, rel=1e-3), name
+        assert len(accel.t) != len(ctx.results["mag_stream"].t)
+        d = log_so3(truth.T @ align.R)
+        z = np.linalg.solve(np.linalg.cholesky(align.cov_R), d)
+        assert np.all(np.abs(z) < 3.0), (name, z)

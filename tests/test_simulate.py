@@ -63,7 +63,8 @@ def test_crop_keeps_the_asked_span():
 @pytest.mark.parametrize("config, sets", [
     ("simulate_imu", []), ("simulate_mag", []),
     ("simulate_imu", ["gyroscope.rate_hz=200", "gyroscope.phase_s=0.0013", "init_duration=15", "poses=20"]),
-], ids=["imu", "mag", "imu_own_clocks"])
+    ("simulate_mag", ["motion=poses", "poses=20", "init_duration=12", "realism.accel_rate_hz=104"]),
+], ids=["imu", "mag", "imu_own_clocks", "mag_poses_accel_own_clock"])
 def test_simulate_prints_the_command_to_run_next_and_it_runs(run_calibgraph, tmp_path, config, sets):
     """`calibgraph simulate` ends with the `calibgraph run` line for what it wrote (sensors on their
     own clocks: a table each; a still start of its own length: static.init_duration); that line works."""
@@ -78,3 +79,6 @@ def test_simulate_prints_the_command_to_run_next_and_it_runs(run_calibgraph, tmp
     ran = run_calibgraph(args + ["--set", "report.plots=false"], tmp_path)
     assert ran.returncode == 0, ran.stderr
     assert (tmp_path / "sim-out" / "calibration.yaml").is_file()
+    if "motion=poses" in sets:  # the accelerometer is given, so the magnetometer is aligned
+        assert "alignment.static.init_duration=12" in last
+        assert "R_body_mag" in (tmp_path / "sim-out" / "calibration.yaml").read_text()

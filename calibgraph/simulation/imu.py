@@ -283,7 +283,7 @@ def table_files(session: Session) -> list[str]:
 def write_tlog(path: Path, session: Session, units: str) -> None:
     """HIGHRES_IMU (si) or RAW_IMU (counts) messages; sensors on their own clocks get a message
     per sample with only their fields flagged (HIGHRES_IMU ``fields_updated``), in time order."""
-    from calibgraph.mavlink_writer import imu_tlog, new_mav, write_tlog as write_records
+    from calibgraph.mavlink_writer import highres_imu_own_clocks, imu_tlog
 
     if units == "counts":
         if not session.one_clock:
@@ -296,16 +296,7 @@ def write_tlog(path: Path, session: Session, units: str) -> None:
     elif session.one_clock:
         imu_tlog(path, session.t, session.accel, session.gyro, message="HIGHRES_IMU")
     else:
-        mav = new_mav()
-        zero = [0.0, 0.0, 0.0]
-        records = [(float(t), mav.highres_imu_encode(int(round(t * 1e6)), *a.tolist(), *zero, *zero,
-                                                     0.0, 0.0, 0.0, 0.0, 0b000111, 0))
-                   for t, a in zip(session.t, session.accel)]
-        records += [(float(t), mav.highres_imu_encode(int(round(t * 1e6)), *zero, *g.tolist(), *zero,
-                                                      0.0, 0.0, 0.0, 0.0, 0b111000, 0))
-                    for t, g in zip(session.tg, session.gyro)]
-        records.sort(key=lambda r: r[0])
-        write_records(path, [(1.7e9 + t, m) for t, m in records], mav=mav)
+        highres_imu_own_clocks(path, {"accel": (session.t, session.accel), "gyro": (session.tg, session.gyro)})
 
 
 def simulate_from_config(spec: str | Path, out: Path, overrides: Sequence[str] = ()) -> list[Path]:

@@ -32,6 +32,11 @@ in the raw units: ``K = scale / |h|_raw``, ``b = hard_iron x |h|_raw`` (hard iro
   (field units per sqrt(s)); the truth written is its time mean, which ``b`` is set to;
 - ``quantum``: raw readings rounded to this step of the raw units (an LSB: 0.0015 gauss =
   0.15 uT); counts are rounded to integers in any case.
+- ``accel_rate_hz``, ``accel_phase_s``: the accelerometer on its own clock (poses motions),
+  sampling at ``accel_rate_hz`` from ``accel_phase_s`` after the magnetometer's first sample, the
+  orientation between the magnetometer's samples along the geodesic
+  ``R_i Exp(u Log(R_i^T R_(i+1)))``; ``accel.txt`` then has its own times, and the tlog gives each
+  sensor its own HIGHRES_IMU messages (``fields_updated``), as autopilots log them.
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ from pydantic import Field, field_validator, model_validator
 from calibgraph.config import Strict, load_raw, validate
 from calibgraph.exports import GAUSS_PER
 from calibgraph.output import atomic_directory, dump_yaml
-from calibgraph.rotation import exp_so3, log_so3, random_rotation
+from calibgraph.rotation import exp_so3, exp_so3_batch, log_so3, random_rotation
 from calibgraph.simulation.imu import TrueTriad, pose_path, true_triad
 from calibgraph.simulation.motion import check_band
 
@@ -69,6 +74,8 @@ class MagRealism(Strict):
     tremor_hz: tuple[float, float] = (4.0, 12.0)  # its band
     bias_walk: float = Field(0.0, ge=0)  # hard iron random walk, field units per sqrt(s)
     quantum: float = Field(0.0, ge=0)  # raw readings rounded to this step (raw units; 0: not rounded)
+    accel_rate_hz: float | None = Field(None, gt=0)  # the accelerometer's own rate (None: the magnetometer's clock)
+    accel_phase_s: float = Field(0.0, ge=0, le=1)  # its first sample after the magnetometer's
 
     _band = field_validator("tremor_hz")(classmethod(lambda cls, v: check_band(v)))
 
@@ -112,6 +119,11 @@ class MagSession:
     outlier: np.ndarray  # (N,) bool
     static: list[tuple[float, float]]
     truth: dict
+    t_accel: np.ndarray | None = None  # the accelerometer's own times (None: ``t``)
+
+    @property
+    def accel_t(self) -> np.ndarray:
+        return self.t if self.t_accel is None else self.t_accel
 
 
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -227,7 +239,10 @@ def simulate_mag_session(cfg: MagSimulateConfig) -> MagSession:
     R_bm = rpy_matrix(*np.radians(cfg.R_body_mag_rpy_deg))
     h_body = np.einsum("nji,j->ni", Rs, h_world)
     h_mag = h_body @ R_bm  # R_bm^T h for each row
-    accel = -np.einsum("nji,j->ni", Rs, g_world) + rng.normal(scale=cfg.accel_noise, size=(n, 3))
+    t_accel, R_accel = None, Rs
+    if real.accel_rate_hz is not None:
+        t_accel, R_accel = _own_clock(t, Rs, real.accel_rate_hz, real.accel_phase_s)
+    accel = -np.einsum("nji,j->ni", R_accel, g_world) + rng.normal(scale=cfg.accel_noise, size=(len(R_accel), 3))
     true = true_calibration(cfg)
     noisy = h_mag + rng.normal(scale=cfg.magnetometer.noise_sigma, size=(n, 3))
     outlier = rng.random(n) < cfg.magnetometer.outliers
@@ -260,7 +275,20 @@ def simulate_mag_session(cfg: MagSimulateConfig) -> MagSession:
         "static_intervals": [[float(a), float(b)] for a, b in static],
         "hard_iron_drift": float(np.max(np.linalg.norm(walk, axis=1))),  # field units, largest from the mean
     }
-    return MagSession(t, raw, accel, Rs, outlier, static, truth)
+    if t_accel is not None:
+        truth["accel_clock"] = {"rate_hz": real.accel_rate_hz, "phase_s": real.accel_phase_s, "samples": len(t_accel)}
+    return MagSession(t, raw, accel, Rs, outlier, static, truth, t_accel)
+
+
+def _own_clock(t: np.ndarray, Rs: np.ndarray, rate_hz: float, phase_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Times from ``t[0] + phase_s`` at ``rate_hz`` within ``t``, and the orientations there, along
+    the geodesic between the neighbouring samples of ``Rs`` (at the times ``t``, evenly spaced)."""
+    ta = t[0] + phase_s + np.arange(int(np.floor((t[-1] - t[0] - phase_s) * rate_hz)) + 1) / rate_hz
+    step = t[1] - t[0]
+    i = np.clip(np.floor((ta - t[0]) / step).astype(int), 0, len(t) - 2)
+    u = (ta - t[i]) / step
+    rel = np.einsum("nji,njk->nik", Rs[i], Rs[i + 1])  # R_i^T R_(i+1)
+    return ta, np.einsum("nij,njk->nik", Rs[i], exp_so3_batch(u[:, None] * np.array([log_so3(r) for r in rel])))
 
 
 def write_outputs(out: Path, session: MagSession, cfg: MagSimulateConfig) -> list[Path]:
@@ -271,16 +299,21 @@ def write_outputs(out: Path, session: MagSession, cfg: MagSimulateConfig) -> lis
                    header=f"t x y z  (calibgraph simulate_mag, {cfg.units})", comments="# ")
         written.append(out / "mag.txt")
         if cfg.motion != "hand":
-            np.savetxt(out / "accel.txt", np.column_stack([session.t, session.accel]), fmt="%.10g",
+            np.savetxt(out / "accel.txt", np.column_stack([session.accel_t, session.accel]), fmt="%.10g",
                        header="t x y z  (calibgraph simulate_mag, m/s^2)", comments="# ")
             written.append(out / "accel.txt")
     if "tlog" in cfg.outputs:
-        from calibgraph.mavlink_writer import imu_tlog
+        from calibgraph.mavlink_writer import highres_imu_own_clocks, imu_tlog
 
         if cfg.units == "counts":
             raise ValueError("simulate_mag: a tlog's HIGHRES_IMU holds gauss; use physical units for outputs: [tlog]")
-        imu_tlog(out / "session.tlog", session.t, session.accel, np.zeros_like(session.accel),
-                 message="HIGHRES_IMU", mag=session.mag * GAUSS_PER[cfg.units])
+        gauss = session.mag * GAUSS_PER[cfg.units]
+        if session.t_accel is None:
+            imu_tlog(out / "session.tlog", session.t, session.accel, np.zeros_like(session.accel),
+                     message="HIGHRES_IMU", mag=gauss)
+        else:
+            highres_imu_own_clocks(out / "session.tlog", {"accel": (session.t_accel, session.accel),
+                                                          "mag": (session.t, gauss)})
         written.append(out / "session.tlog")
     return written
 
