@@ -346,7 +346,10 @@ def summary(ctx: Context) -> str:
     if align is not None:
         lines += _table("alignment", alignment_rows(align, ctx.reference), ref)
         lines.append(f"{len(align.poses.a)} static poses; dip spread {align.residual_rms_deg_before:.3f} deg with R = I, "
-                     f"{align.residual_rms_deg:.3f} deg after" + ("; T general (holds the rotation)" if align.in_T else "") + "\n")
+                     f"{align.residual_rms_deg:.3f} deg after" + ("; T general (holds the rotation)" if align.in_T else "")
+                     + (f"; the poses disagree {align.variance_factor:.2f}x their noise's variance, and the sigmas "
+                        "are scaled by it (vibration, a drifting hard iron?)" if align.variance_factor > 1.0 else "")
+                     + "\n")
     exports = ctx.results.get("exports", {})
     written = [exports[k]["file"] for k in ("ardupilot", "px4") if "file" in exports.get(k, {})]
     if written:

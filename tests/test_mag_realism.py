@@ -107,3 +107,48 @@ def test_alignment_with_the_accelerometer_on_its_own_clock(tmp_path, seed):
         d = log_so3(truth.T @ align.R)
         z = np.linalg.solve(np.linalg.cholesky(align.cov_R), d)
         assert np.all(np.abs(z) < 3.0), (name, z)
+
+
+
+def _aligned_poses(realism: dict, seeds: range):
+    """(d², alignment) of each session of poses held still (20 poses) that the calibration accepts."""
+    from calibgraph.errors import ObservabilityError
+    from calibgraph.pipelines.stages.mag_alignment import align
+    from calibgraph.pipelines.stages.mag_calibration import calibrate
+    from test_magnetometer import _config, _stream
+
+    cfg = _config()
+    for seed in seeds:
+        s = simulate_mag_session(MagSimulateConfig(seed=seed, motion="poses", poses=20, realism=realism))
+        mag, acc = _stream("mag", s.t, s.mag), _stream("accel", s.accel_t, s.accel, "m/s^2")
+        try:
+            alone = calibrate(mag, field_norm=1.0, cfg=cfg.magnetometer, coverage_cfg=cfg.coverage, solver=cfg.solver)
+        except ObservabilityError:  # a session whose poses leave a face of the sphere unseen
+            yield None, None
+            continue
+        result, _ = align(alone, mag, acc, cfg=cfg.alignment, mag_cfg=cfg.magnetometer, solver=cfg.solver)
+        d = log_so3(np.array(s.truth["R_body_mag"]).T @ result.R)
+        yield float(d @ np.linalg.solve(result.cov_R, d)), result
+
+
+def test_alignment_on_realistic_poses_meets_its_sigmas():
+    """Poses held by hand (tremor 0.05°), rounding to 0.0015 gauss and the accelerometer on its own
+    clock (104 Hz, 3.7 ms after the magnetometer): over 40 sessions the rotation's errors agree
+    with its covariance."""
+    real = {"tremor_deg": 0.05, "quantum": 0.0015, "accel_rate_hz": 104.0, "accel_phase_s": 0.0037}
+    runs = list(_aligned_poses(real, range(700, 740)))
+    d2 = [d for d, _ in runs if d is not None]
+    assert len(d2) >= 37
+    assert chi2_quantile(0.001, 3 * len(d2)) < np.sum(d2) < chi2_quantile(0.999, 3 * len(d2)), np.sum(d2)
+
+
+def test_a_walking_hard_iron_scales_the_alignments_sigmas():
+    """The hard iron walking 1e-4 field per sqrt(s) moves each pose's field by more than its noise,
+    and the calibration's tests rarely see it in poses held still. The poses' variance factor, now
+    applied wherever it exceeds 1, lifts the sigmas in most sessions: on these 20 the rotation's
+    errors sum to 74 against 60 (a 99 % test had applied it in 5 and let 94 through). The walk is
+    not modelled: what the fit of R absorbs of it no factor sees (40 sessions with the accelerometer
+    on its own clock too: 171 against 114, beyond the 99.9 % bound; said in the closing note)."""
+    runs = [(d, r) for d, r in _aligned_poses({"bias_walk": 1e-4}, range(700, 720)) if d is not None]
+    assert sum(r.variance_factor > 1.0 for _, r in runs) >= 10
+    assert np.sum([d for d, _ in runs]) < chi2_quantile(0.999, 3 * len(runs))

@@ -148,7 +148,7 @@ def _hand_path(cfg: MagSimulateConfig, rng) -> np.ndarray:
     else:
         targets = [random_rotation(rng) for _ in range(keys)]
     out = []
-    wobble = cfg.realism.turn_wobble
+    wobble = cfg.realism.turn_wobble if cfg.planar_axis is None else 0.0  # planar: about one axis only
     for R0, R1 in zip(targets[:-1], targets[1:]):
         phi = log_so3(R0.T @ R1)
         tau = np.arange(per_turn) / per_turn

@@ -40,9 +40,8 @@ from calibgraph.factors import Binding
 from calibgraph.factors.robust import RowKernel
 from calibgraph.factors.triad_norm import TriadNormFactor
 from calibgraph.pipelines.stages.accel_calibration import free_mask, initial_guess
-from calibgraph.statistics import global_test
 from calibgraph.pipelines.stages.mag_calibration import (
-    VARIABLE, MagResult, robust_scale, robust_variance_factor, split_general,
+    VARIABLE, MagResult, robust_scale, split_general,
 )
 from calibgraph.pipelines.stages.static_detection import StaticDetector, StaticIntervals
 from calibgraph.rotation import exp_so3
@@ -338,10 +337,12 @@ def align(mag: MagResult, mag_stream: Stream, accel: Stream, *, cfg: Any, mag_cf
         theta[mask] = result.values.atVector(mk)
         r = (dip.angles(theta, Rv) - result.values.atVector(dk)[0]) / sigma
         dof = len(r) - (4 if R is not None else 1)
-        if kernel.kind != "none":  # the robust scale, against its own distribution (not a sample variance's)
-            factor = robust_variance_factor(r, dof)
-        else:
-            factor = global_test([(float(np.mean(r**2)) * len(r) / max(dof, 1), dof)])
+        # The poses' variance factor (the robust scale's square, or the plain mean square without a
+        # kernel, per degree of freedom) wherever it exceeds 1, as for the accelerometer's poses: a
+        # 99 % test on ~20 poses misses a factor of 1.5, which a hard iron walking 1e-4 field per
+        # sqrt(s) gives (the rotation's errors were then 1.56x its variance over 20 sessions).
+        square = robust_scale(r) ** 2 if kernel.kind != "none" else float(np.mean(r**2))
+        factor = max(1.0, square * len(r) / max(dof, 1))
         if factor > 1.0:  # the poses disagree more than their noise says: weigh them by what they show
             result, dip, keys = solve(model, mask, result.values.atVector(mk), Rv if R is not None else None,
                                       float(result.values.atVector(dk)[0]), sigma * np.sqrt(factor))
