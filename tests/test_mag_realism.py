@@ -152,3 +152,11 @@ def test_a_walking_hard_iron_scales_the_alignments_sigmas():
     runs = [(d, r) for d, r in _aligned_poses({"bias_walk": 1e-4}, range(700, 720)) if d is not None]
     assert sum(r.variance_factor > 1.0 for _, r in runs) >= 10
     assert np.sum([d for d, _ in runs]) < chi2_quantile(0.999, 3 * len(runs))
+
+
+def test_a_planar_session_stays_planar_with_wobble():
+    """``planar_axis`` turns about one body axis only (the session the calibration must refuse):
+    ``turn_wobble`` does not tilt it out of that axis."""
+    s = simulate_mag_session(MagSimulateConfig(seed=1, samples=300, planar_axis="z", realism={"turn_wobble": 0.3}))
+    rel = np.array([log_so3(s.rotations[0].T @ R) for R in s.rotations])
+    assert np.max(np.abs(rel[:, :2])) < 1e-9 and np.ptp(rel[:, 2]) > 1.0
