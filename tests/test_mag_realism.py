@@ -160,3 +160,13 @@ def test_a_planar_session_stays_planar_with_wobble():
     s = simulate_mag_session(MagSimulateConfig(seed=1, samples=300, planar_axis="z", realism={"turn_wobble": 0.3}))
     rel = np.array([log_so3(s.rotations[0].T @ R) for R in s.rotations])
     assert np.max(np.abs(rel[:, :2])) < 1e-9 and np.ptp(rel[:, 2]) > 1.0
+
+
+def test_counts_into_a_tlog_are_refused_in_one_line(run_calibgraph, tmp_path):
+    done = run_calibgraph(["simulate", "simulate_mag", "--out", str(tmp_path / "sim"), "--set", "units=counts",
+                           "--set", "outputs=[tlog]"], tmp_path)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert done.stderr.strip().splitlines() == [
+        "calibgraph: error: simulate_mag: units: counts cannot go into a tlog (HIGHRES_IMU holds gauss); "
+        "use units: gauss (or mgauss, uT, nT, tesla), or outputs: [table]"]
+    assert not (tmp_path / "sim").exists()

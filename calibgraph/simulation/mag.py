@@ -49,6 +49,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from calibgraph.config import Strict, load_raw, validate
+from calibgraph.errors import ConfigError
 from calibgraph.exports import GAUSS_PER
 from calibgraph.output import atomic_directory, dump_yaml
 from calibgraph.rotation import exp_so3, exp_so3_batch, log_so3, random_rotation
@@ -306,7 +307,8 @@ def write_outputs(out: Path, session: MagSession, cfg: MagSimulateConfig) -> lis
         from calibgraph.mavlink_writer import highres_imu_own_clocks, imu_tlog
 
         if cfg.units == "counts":
-            raise ValueError("simulate_mag: a tlog's HIGHRES_IMU holds gauss; use physical units for outputs: [tlog]")
+            raise ConfigError("simulate_mag: units: counts cannot go into a tlog (HIGHRES_IMU holds gauss); "
+                              "use units: gauss (or mgauss, uT, nT, tesla), or outputs: [table]")
         gauss = session.mag * GAUSS_PER[cfg.units]
         if session.t_accel is None:
             imu_tlog(out / "session.tlog", session.t, session.accel, np.zeros_like(session.accel),
