@@ -395,3 +395,26 @@ def test_run_help_names_every_packaged_pipeline(tmp_path: Path, run_calibgraph) 
     listed = " ".join(out.split()).split("packaged config: ")[1].split(" options")[0]
     assert [n.strip() for n in listed.split(",")] == list(available_pipelines())
     assert "simulate" not in listed
+
+
+NAV = Path(__file__).parent / "data" / "gnss" / "geonet_0759" / "07590920.05n"
+
+
+@pytest.mark.parametrize("config, sets, message", [
+    ("simulate_camera", ["target.cols=30", "target.rows=30"],
+     "an aprilgrid of 30 x 30 = 900 tags: DICT_APRILTAG_36h11 has 587; lower target.cols or target.rows"),
+    ("simulate_camera", ["target.pixels_per_m=100000"],
+     "target.pixels_per_m 100000: the target's texture would be 40400 x 40400 texels (at most 6000 x 6000)"),
+    ("simulate_flight", ["duration_s=20", "gnss_raw.enabled=true", f"gnss_raw.navigation={NAV}", "gnss_raw.systems=[C]"],
+     "gnss_raw.systems ['C']: the navigation file has no satellite of these systems"),
+], ids=["aprilgrid_tags", "target_texture", "gnss_systems"])
+def test_a_simulation_it_cannot_make_is_one_line(run_calibgraph, tmp_path, config, sets, message):
+    """What a simulator cannot make (more tags than the dictionary has, a texture beyond memory, a
+    constellation the navigation file lacks) is one line naming the key, exit 2, nothing written;
+    these had been tracebacks."""
+    done = run_calibgraph(["simulate", config, "--out", str(tmp_path / "sim"),
+                           *[x for kv in sets for x in ("--set", kv)]], tmp_path)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert lines[-1].startswith("calibgraph: error: ") and message in lines[-1], lines
+    assert not (tmp_path / "sim").exists()

@@ -72,6 +72,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from calibgraph.config import Strict, load_raw, validate
+from calibgraph.errors import ConfigError
 from calibgraph.output import atomic_directory, dump_yaml
 from calibgraph.simulation.flight import Sinusoids, imu_readings, matrix_to_quat, rpy_matrix
 
@@ -138,6 +139,13 @@ class TargetSimConfig(Strict):
     margin_m: float | None = Field(None, ge=0, description="white paper round the pattern; null: a square or tag")
     distance_m: float = Field(0.6, gt=0.05, le=20, description="nominal camera-target distance")
     pixels_per_m: float | None = Field(None, gt=0, description="texture resolution; null: from fx and distance")
+
+    @model_validator(mode="after")
+    def _tags_exist(self):
+        if self.kind == "aprilgrid" and self.cols * self.rows > 587:
+            raise ValueError(f"an aprilgrid of {self.cols} x {self.rows} = {self.cols * self.rows} tags: "
+                             "DICT_APRILTAG_36h11 has 587; lower target.cols or target.rows")
+        return self
 
 
 class MotionConfig(Strict):
@@ -531,7 +539,8 @@ def make_texture(layout: TargetLayout, pixels_per_m: float, black: float, white:
     x0, x1, y0, y1 = layout.extent
     W, H = int(math.ceil((x1 - x0) * pixels_per_m)), int(math.ceil((y1 - y0) * pixels_per_m))
     if W * H > 6000 * 6000:
-        raise ValueError(f"texture of {W} x {H} texels: lower target.pixels_per_m")
+        raise ConfigError(f"target.pixels_per_m {pixels_per_m:g}: the target's texture would be {W} x {H} texels "
+                          "(at most 6000 x 6000); lower target.pixels_per_m, or leave it null")
     o = oversample
     u = (np.arange(W * o) + 0.5) / o  # texel units from the left edge
     v = (np.arange(H * o) + 0.5) / o
@@ -941,7 +950,8 @@ def room_for(session: CameraSession) -> Room:
             row += h + 4  # 4 rows of gap: bilinear samples never mix faces
     width = max(f.shape[1] for f in faces)
     if row > 32000 or width > 32000:
-        raise ValueError(f"room textures of {width} x {row} texels: lower room.pixels_per_m")
+        raise ConfigError(f"room.pixels_per_m: the room's textures would be {width} x {row} texels (at most "
+                          "32000 on a side); lower room.pixels_per_m, or make the room smaller")
     atlas = np.full((row, width), cfg.image.background, np.float32)
     for f, r in zip(faces, row0):
         atlas[r:r + f.shape[0], :f.shape[1]] = f

@@ -62,6 +62,7 @@ from typing import Callable
 import numpy as np
 import pymap3d
 
+from calibgraph.errors import ConfigError
 from calibgraph.gnss.ephemeris import satellite_states
 from calibgraph.gnss.observations import Navigation, Observations, carrier_frequency
 
@@ -393,7 +394,8 @@ def simulate(nav: Navigation, trajectory: Trajectory, t0: float, n_epochs: int, 
     sats = sorted({(str(s), int(p)) for s, p in zip(nav.kepler["system"], nav.kepler["prn"]) if s in systems}
                   | ({("R", int(p)) for p in nav.glonass["prn"]} if "R" in systems else set()))
     if not sats:
-        raise ValueError(f"the navigation data has no satellite of {systems}")
+        raise ConfigError(f"gnss_raw.systems {list(systems)}: the navigation file has no satellite of these systems; "
+                          f"give systems it holds, or a navigation file with them")
     ns = len(sats)
     epoch = np.repeat(np.arange(n_epochs), ns)
     sys_ = np.array([s for s, _ in sats] * n_epochs)
