@@ -3,14 +3,17 @@
 Importing matplotlib alone takes longer than a whole ``calibgraph run`` of the IMU pipeline, so
 the reports that run by default draw their plots here instead. A :class:`Figure` holds axes at
 fixed pixel boxes (no layout pass); each :class:`Axes` holds series (lines, dots, bars, shaded
-spans, reference lines, text), two :class:`Scale` s (linear or log, optionally whole-number ticks,
+spans, bands between two lines, reference lines, text, legend notes), two :class:`Scale` s (linear
+or log, optionally whole-number ticks, optionally inverted,
 optionally shared with other axes so that before and after are drawn on one scale), labels with
 units, a title and a legend beside the axes, off the data. ``Figure.svg()`` is a standalone SVG
 document that is also valid inline in HTML; ``Figure.save`` writes it to a ``.svg`` file.
 
 The figure keeps every sample it is given (tests read them back), and cuts them to what the
 pixels show only when drawing: a line to the smallest and largest sample of each pixel column
-(``envelope``: a one-sample spike stays), dots to one per dot-sized cell (``thin_points``).
+(``envelope``: a one-sample spike stays), dots to one per dot-sized cell (``thin_points``), a
+band to each pixel column's outermost edges, a path that is no function of x (a track, with
+``path=True``) to one point per pixel it passes (``thin_path``).
 Text widths are estimated from the character count (no font metrics): titles that would not fit
 are set smaller.
 """
@@ -78,6 +81,43 @@ def thin_points(x: np.ndarray, y: np.ndarray, nx: int, ny: int,
     return ok[np.sort(first)]
 
 
+def thin_path(x: np.ndarray, y: np.ndarray, nx: int, ny: int,
+              xlim: tuple[float, float] | None = None, ylim: tuple[float, float] | None = None) -> np.ndarray:
+    """Indices (increasing) of the points of a path (in order, not a function of x: a track) that
+    a line through them needs on an ``nx`` x ``ny`` grid over the limits (the data's by default):
+    of consecutive points in one cell only the first, and the path's last point. A line through
+    them strays from the full path by less than a cell. Points that are not finite are dropped."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = np.flatnonzero(np.isfinite(x) & np.isfinite(y))
+    if len(ok) <= 2 * (nx + ny):
+        return ok
+
+    def cell(v: np.ndarray, lim: tuple[float, float] | None, k: int) -> np.ndarray:
+        lo, hi = (float(np.min(v)), float(np.max(v))) if lim is None else lim
+        scale = k / (hi - lo) if hi > lo else 0.0
+        return np.clip(np.floor((v - lo) * scale), -1, k).astype(np.int64)
+
+    c = cell(x[ok], xlim, nx) * (ny + 2) + cell(y[ok], ylim, ny)
+    keep = np.r_[True, c[1:] != c[:-1]]
+    keep[-1] = True
+    return ok[keep]
+
+
+def _band_columns(px: np.ndarray, top: np.ndarray, bottom: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A band's edges (pixels, ``px`` increasing) cut to its pixel columns: in each, the topmost
+    top and the bottommost bottom at the column's first and last sample; short bands as they are."""
+    n = len(px)
+    columns = int(px[-1] - px[0]) + 2 if n else 0
+    if n <= 2 * columns or np.any(np.diff(px) < 0):
+        return px, top, bottom
+    col = np.floor(px - px[0]).astype(np.int64)
+    first = np.flatnonzero(np.r_[True, col[1:] != col[:-1]])
+    last = np.r_[first[1:], n] - 1
+    lo, hi = np.minimum.reduceat(top, first), np.maximum.reduceat(bottom, first)
+    xs = np.stack([px[first], px[last]], 1).ravel()
+    return xs, np.repeat(lo, 2), np.repeat(hi, 2)
+
+
 # --- colours, text ----------------------------------------------------------------------------
 
 def sequential(fraction: np.ndarray) -> list[str]:
@@ -141,6 +181,7 @@ class Scale:
 
     log: bool = False
     integer: bool = False
+    invert: bool = False  # values increasing leftwards / downwards (NED's down drawn down)
     fixed: tuple[float, float] | None = None
     ticks_at: list[tuple[float, str]] | None = None  # fixed ticks: (value, label)
     extents: list[tuple[float, float]] = field(default_factory=list)  # the data's, per series
@@ -221,8 +262,9 @@ def share(scales: Sequence[Scale]) -> None:
 
 @dataclass
 class Series:
-    """What an axes draws: ``kind`` is line, dots, bars, span, hline, vline or text; ``x``, ``y``
-    the data (bars: centres and heights; span: starts and ends; text: one position)."""
+    """What an axes draws: ``kind`` is line, dots, bars, span, band, hline, vline, text or note;
+    ``x``, ``y`` the data (bars: centres and heights; span: starts and ends; band: x and the two
+    edges, n x 2; text: one position; note: none, only its legend label)."""
 
     kind: str
     x: np.ndarray
@@ -230,10 +272,11 @@ class Series:
     color: str | Sequence[str] = TEXT
     label: str = ""
     width: float = 1.0  # line width, dot diameter or bar width (data units)
-    style: str | None = None  # line: "-", "--", ":"; dots: "o", "s", "+"
+    style: str | None = None  # line: "-", "--", ":"; dots: "o", "s", "+", "x", "o-open", "s-open"
     alpha: float = 1.0
     text: str = ""
     offset: tuple[float, float] = (0.0, 0.0)  # text: px right and up of its position
+    path: bool = False  # line: not a function of x (a track): thinned along the path when drawn
 
 
 class Axes:
@@ -248,6 +291,7 @@ class Axes:
         self.title_size = 13.0
         self.ylabel_color = TEXT
         self.legend = False
+        self.legend_title = ""  # above the legend's entries
         self.equal = False  # one data unit the same number of pixels on both axes (limits widened)
         self.show_xticks = True  # tick labels (off on axes above another that shares x)
         self.right: Axes | None = None  # a twin, drawn over this box with its y scale on the right
@@ -263,10 +307,24 @@ class Axes:
         return s
 
     def line(self, x, y, color: str = TEXT, width: float = 1.0, style: str | None = "-", label: str = "",
-             alpha: float = 1.0) -> Series:
-        """A line through (x, y); NaNs break it. Long series are drawn as their pixel envelope."""
+             alpha: float = 1.0, path: bool = False) -> Series:
+        """A line through (x, y); NaNs break it. Long series are drawn as their pixel envelope;
+        ``path=True`` (a track, not a function of x): as one point per pixel it passes."""
         x, y = np.asarray(x, float), np.asarray(y, float)
-        return self._add(Series("line", x, y, color, label, width, style, alpha), x, y)
+        return self._add(Series("line", x, y, color, label, width, style, alpha, path=path), x, y)
+
+    def band(self, x, low, high, color: str = "#d9d9d9", alpha: float = 1.0, label: str = "") -> Series:
+        """A filled band between two lines over ``x`` (increasing), ``low`` to ``high`` (±sigma);
+        NaNs break it. Long bands are drawn as each pixel column's outermost edges."""
+        x = np.asarray(x, float)
+        edges = np.stack([np.asarray(low, float), np.asarray(high, float)], axis=1)
+        return self._add(Series("band", x, edges, color, label, alpha=alpha), x, edges)
+
+    def note(self, label: str) -> Series:
+        """A legend entry without a symbol or data: a statistic, a count of what is not shown."""
+        s = Series("note", np.array([]), np.array([]), TEXT, label)
+        self.series.append(s)
+        return s
 
     def dots(self, x, y, color: str | Sequence[str] = TEXT, size: float = 3.0, label: str = "",
              alpha: float = 1.0, marker: str = "o") -> Series:
@@ -339,7 +397,13 @@ class Axes:
         entries = self.legend_entries()
         width = 30 + max((text_width(s.label, FONT - 1) for s in entries), default=0)
         height = sum(_legend_height(s) for s in entries)
+        if self.legend_title:
+            width = max(width, text_width(self.legend_title, FONT - 1))
+            height += self._legend_title_height()
         return x, top, width, height
+
+    def _legend_title_height(self) -> float:
+        return 1.15 * (FONT - 1) * (self.legend_title.count("\n") + 1) + 6 if self.legend_title else 0.0
 
     def _right_axis_width(self) -> float:
         assert self.right is not None
@@ -372,7 +436,8 @@ class Axes:
                 return start + length - p if flip else start + p
             return f
 
-        return mapper(x0, x1, self.x.log, left, w, False), mapper(y0, y1, self.y.log, top, h, True)
+        return (mapper(x0, x1, self.x.log, left, w, self.x.invert),
+                mapper(y0, y1, self.y.log, top, h, not self.y.invert))
 
     def svg(self, clip_id: str) -> str:
         left, top, w, h = self.box
@@ -381,7 +446,7 @@ class Axes:
         if not self.is_twin:
             out.append(self._grid(fx, fy))
         out.append(f"<g clip-path='url(#{clip_id})'>")
-        out += [_draw(s, self, fx, fy) for s in self.series if s.kind != "text"]
+        out += [_draw(s, self, fx, fy) for s in self.series if s.kind not in ("text", "note")]
         out.append("</g>")
         out += [_draw(s, self, fx, fy) for s in self.series if s.kind == "text"]
         out.append(self._axes_lines(fx, fy))
@@ -435,10 +500,17 @@ class Axes:
     def _legend(self) -> str:
         x, y, _, _ = self.legend_box()
         out = []
+        if self.legend_title:
+            out.append(_text(x, y + 0.5 * FONT + 1, self.legend_title, size=FONT - 1, anchor="start",
+                             baseline="central", color="#555"))
+            y += self._legend_title_height()
         for s in self.legend_entries():
             mid = y + 0.5 * FONT + 1
-            out.append(_legend_symbol(s, x, mid))
-            out.append(_text(x + 26, mid, s.label, size=FONT - 1, anchor="start", baseline="central"))
+            if s.kind == "note":  # no symbol: the text where the symbols are
+                out.append(_text(x, mid, s.label, size=FONT - 1, anchor="start", baseline="central"))
+            else:
+                out.append(_legend_symbol(s, x, mid))
+                out.append(_text(x + 26, mid, s.label, size=FONT - 1, anchor="start", baseline="central"))
             y += _legend_height(s)
         return "".join(out)
 
@@ -471,6 +543,20 @@ def _markers(px: np.ndarray, py: np.ndarray, size: float, marker: str, color: st
         r = size / 2
         d = "".join(f"M{a - r:.1f} {b - r:.1f}h{size:.1f}v{size:.1f}h{-size:.1f}Z" for a, b in zip(xs, ys))
         return f"<path d='{d}' fill='{color}' fill-opacity='{alpha:g}'/>"
+    if marker == "x":
+        r = size / 2
+        d = "".join(f"M{a - r:.1f} {b - r:.1f}l{size:.1f} {size:.1f}M{a - r:.1f} {b + r:.1f}l{size:.1f} {-size:.1f}"
+                    for a, b in zip(xs, ys))
+        return (f"<path d='{d}' stroke='{color}' stroke-width='{max(1.0, size / 4):.2g}' stroke-opacity='{alpha:g}' "
+                f"fill='none'/>")
+    if marker in ("o-open", "s-open"):  # outlines, 1.5 px wide
+        r = size / 2 - 0.75
+        if marker == "s-open":
+            d = "".join(f"M{a - r:.1f} {b - r:.1f}h{2 * r:.1f}v{2 * r:.1f}h{-2 * r:.1f}Z" for a, b in zip(xs, ys))
+        else:
+            arc = f"a{r:.1f} {r:.1f} 0 1 0"
+            d = "".join(f"M{a - r:.1f} {b:.1f}{arc} {2 * r:.1f} 0{arc} {-2 * r:.1f} 0Z" for a, b in zip(xs, ys))
+        return f"<path d='{d}' stroke='{color}' stroke-width='1.5' stroke-opacity='{alpha:g}' fill='none'/>"
     d = "".join(f"M{a:.1f} {b:.1f}h0" for a, b in zip(xs, ys))
     return (f"<path d='{d}' stroke='{color}' stroke-width='{size:g}' stroke-linecap='round' "
             f"stroke-opacity='{alpha:g}' fill='none'/>")
@@ -487,6 +573,10 @@ def _draw(s: Series, ax: Axes, fx, fy) -> str:
     left, top, w, h = ax.box
     if s.kind == "line":
         px, py = fx(s.x), fy(s.y)
+        if s.path:  # one point per pixel the path passes (inside the box; beyond it, the border's)
+            keep = thin_path(px, py, int(w) + 1, int(h) + 1, (left, left + w + 1), (top, top + h + 1))
+            keep = np.union1d(keep, np.flatnonzero(~(np.isfinite(px) & np.isfinite(py))))  # NaNs still break it
+            px, py = px[keep], py[keep]
         parts = []
         for a, b in _runs(np.isfinite(px) & np.isfinite(py)):
             cx, cy = envelope(px[a:b], py[a:b], int(abs(px[b - 1] - px[a])) + 2)
@@ -515,6 +605,16 @@ def _draw(s: Series, ax: Axes, fx, fy) -> str:
         return "".join(
             f"<rect x='{a:.1f}' y='{min(t, base):.1f}' width='{max(b - a, 0.5):.1f}' height='{abs(base - t):.1f}' fill='{c}'/>"
             for a, b, t, c in zip(x0.tolist(), x1.tolist(), np.nan_to_num(y1, nan=base).tolist(), colors))
+    if s.kind == "band":
+        px, pa, pb = fx(s.x), fy(s.y[:, 0]), fy(s.y[:, 1])
+        upper, lower = np.fmin(pa, pb), np.fmax(pa, pb)  # on the page: the edge nearer its top, the other
+        parts = []
+        for a, b in _runs(np.isfinite(px) & np.isfinite(upper) & np.isfinite(lower)):
+            cx, ct, cb = _band_columns(px[a:b], upper[a:b], lower[a:b])
+            if len(cx) > 1:
+                parts.append("M" + _points(cx, ct) + " L" + _points(cx[::-1], cb[::-1]) + "Z")
+        d = " ".join(parts)
+        return f"<path d='{d}' fill='{s.color}' fill-opacity='{s.alpha:g}' stroke='none'/>" if d else ""
     if s.kind == "span":
         d = "".join(f"M{a:.1f} {top:.1f}H{max(b, a + 0.5):.1f}V{top + h:.1f}H{a:.1f}Z"
                     for a, b in zip(fx(s.x).tolist(), fx(s.y).tolist()))
@@ -580,4 +680,5 @@ class Figure:
         Path(path).write_text(self.svg(), encoding="utf-8")
 
 
-__all__ = ["COLORS", "Axes", "Figure", "Scale", "Series", "envelope", "sequential", "share", "text_width", "thin_points"]
+__all__ = ["COLORS", "Axes", "Figure", "Scale", "Series", "envelope", "sequential", "share", "text_width", "thin_path",
+           "thin_points"]

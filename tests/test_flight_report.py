@@ -1,29 +1,55 @@
-"""calibgraph run flight's report: report.html and the PNGs it embeds, on a short simulated flight;
-with report.plots=false no PNG at all. With the aiding sensors (a simulated flight with barometer,
-range finder, 2D laser and magnetometer, and the bundled PX4 flight with barometer, downward lidar
-and magnetometer) their figures, the information table and their parameter rows; a flight without
-them has none of these."""
+"""calibgraph run flight's report: report.html and the SVGs it shows inline, on a short simulated
+flight; with report.plots=false no plot file at all. Each figure has units on every axis, its
+legends beside the axes (off the data, clear of each other), and no more points drawn than its
+pixels show; the flight pipeline never imports matplotlib. With the aiding sensors (a simulated
+flight with barometer, range finder, 2D laser and magnetometer, and the bundled PX4 flight with
+barometer, downward lidar and magnetometer) their figures, the information table and their
+parameter rows; a flight without them has none of these."""
 
 from __future__ import annotations
 
 import html
 import re
-import struct
-import zlib
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from calibgraph import svgplot
 from calibgraph.runner import InputSpec, run
 from calibgraph.simulation.flight import simulate_flight_from_config
 from helpers import NO_AIDING
 
 SETS = ["gps.sigma_h_m=0.15", "gps.sigma_v_m=0.3"]
-PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-EXPECTED = {"flight_track.png", "flight_altitude.png", "flight_biases.png", "flight_gps_residuals.png"}
-AIDING_PNG = {"flight_heights.png", "flight_height_agreement.png", "flight_aiding_biases.png",
-              "flight_mag_residuals.png"}
+SVG_NS = "{http://www.w3.org/2000/svg}"
+EXPECTED = {"flight_track.svg", "flight_altitude.svg", "flight_biases.svg", "flight_gps_residuals.svg"}
+AIDING_SVG = {"flight_heights.svg", "flight_height_agreement.svg", "flight_aiding_biases.svg",
+              "flight_mag_residuals.svg"}
+# text each figure must show: axis labels with their units, legend entries, titles
+FIGURE_TEXT = {
+    "flight_track.svg": ("east [m]", "north [m]", "GPS fixes (", "estimated track (IMU)", "start", "end",
+                         "Track over the GPS fixes"),
+    "flight_altitude.svg": ("altitude above the origin [m]", "time", "±1σ", "estimated (IMU)", "GPS fixes"),
+    "flight_biases.svg": ("accelerometer\nbias [m/s²]", "gyroscope\nbias [deg/s]", "GPS receiver\nbias [m]",
+                          "start → end;\nband ±1σ", "start → end;\ndashed ±1σ", "x: ", "N: "),
+    "flight_gps_residuals.svg": ("north [m]", "east [m]", "down [m]", "±1σ of the noise model", "fix",
+                                 "north: RMS", "down: RMS", "probability density [1]",
+                                 "χ² of a fix: whitened squared residual, 3 dof [1]",
+                                 "χ²(3) density: what the\nnoise model claims", "outlier threshold (p = 0.001):"),
+    "flight_heights.svg": ("height above\nthe origin [m]", "height above\nthe ground [m]", "residual [m]",
+                           "predicted − measured", "±1σ of the noise model", "residual: RMS"),
+    "flight_height_agreement.svg": ("barometer height, its bias removed [m]", "range finder (",
+                                    "slope 1 through the same offset", "fit: "),
+    "flight_aiding_biases.svg": ("barometer\nbias [m]", "magnetometer\nhard iron [gauss]",
+                                 "ground plane's NED z\n(down on the page) [m]", "±1σ",
+                                 "barometer − GPS height\nat each fix"),
+    "flight_mag_residuals.svg": ("x [mG]", "y [mG]", "z [mG]", "x: RMS", "probability density [1]",
+                                 "N(0, 1) density: what the\nnoise model claims", "±3σ"),
+}
+UNIT = re.compile(r"\[[^\]]+\]")  # a unit in the label: "time [s] from t = ...", "north [m]"
 AIDING_TITLES = ("Height sensors", "Aiding sensor biases", "Magnetometer", "What each sensor told the graph")
 AIDING_IDS = ("id='information'", "id='height-agreement'")
 AIDING_ROWS = {  # a parameter-table row each sensor's section brings
@@ -73,35 +99,180 @@ def report(session, tmp_path_factory):
     return ctx, out
 
 
-def png_size(path: Path) -> tuple[int, int]:
-    """Width and height of a PNG, after checking its signature, its IHDR and every chunk's CRC."""
-    data = path.read_bytes()
-    assert data[:8] == PNG_MAGIC, f"{path.name}: not a PNG"
-    pos, chunks = 8, []
-    while pos < len(data):
-        (length,) = struct.unpack(">I", data[pos:pos + 4])
-        kind, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + length]
-        (crc,) = struct.unpack(">I", data[pos + 8 + length:pos + 12 + length])
-        assert zlib.crc32(kind + body) == crc, f"{path.name}: bad CRC in {kind!r}"
-        chunks.append(kind)
-        pos += 12 + length
-    assert chunks[0] == b"IHDR" and chunks[-1] == b"IEND" and b"IDAT" in chunks, (path.name, chunks)
-    ihdr_at = 16
-    return struct.unpack(">II", data[ihdr_at:ihdr_at + 8])
+def svg_texts(path: Path) -> tuple[tuple[int, int], str]:
+    """Width and height of an SVG file, after checking it parses as XML with an <svg> root, and
+    all its text (each <text>'s lines joined by newlines, one <text> a line)."""
+    root = ET.fromstring(path.read_text(encoding="utf-8"))
+    assert root.tag == f"{SVG_NS}svg", (path.name, root.tag)
+    width, height = int(root.get("width")), int(root.get("height"))
+    assert width > 0 and height > 0, (path.name, width, height)
+    texts = ["\n".join(span.text or "" for span in text.iter(f"{SVG_NS}tspan")) for text in root.iter(f"{SVG_NS}text")]
+    return (width, height), "\n".join(texts)
 
 
-def test_report_embeds_every_plot_and_each_is_a_valid_png(report) -> None:
-    _, out = report
+def inline_svgs(page: str) -> list[str]:
+    """The figures shown inline in report.html, by file name (each figure's clip ids carry its name)."""
+    return [f"{name}.svg" for name in re.findall(r"<clipPath id='([\w]+)-clip0'>", page)]
+
+
+def check_svgs(out: Path, expected: set[str]) -> None:
+    """Every expected SVG written, well-formed, of a sensible size, with its labels, and inline in
+    report.html (the file's markup itself); no other SVG, no PNG, no <img>."""
     page = (out / "report.html").read_text(encoding="utf-8")
-    embedded = re.findall(r"<img src='([^']+)'", page)
-    assert set(embedded) == EXPECTED and len(embedded) == len(EXPECTED), embedded
-    written = {p.name for p in out.glob("*.png")}
-    assert written == set(embedded), (written, embedded)  # no PNG left out of the page, none missing
-    for name in embedded:
+    embedded = inline_svgs(page)
+    assert set(embedded) == expected and len(embedded) == len(expected), embedded
+    assert page.count("<svg ") == len(expected) and "<img" not in page
+    assert {p.name for p in out.glob("*.svg")} == expected and not list(out.glob("*.png"))
+    for name in expected:
         path = out / name
-        assert 10_000 < path.stat().st_size < 1_500_000, (name, path.stat().st_size)
-        width, height = png_size(path)
+        assert 2_000 < path.stat().st_size < 1_500_000, (name, path.stat().st_size)
+        (width, height), text = svg_texts(path)
         assert 600 <= width <= 2000 and 300 <= height <= 1500, (name, width, height)
+        assert path.read_text(encoding="utf-8") in page, name
+        for label in FIGURE_TEXT[name]:
+            assert label in text, (name, label)
+
+
+def figures_of(ctx, tmp_path: Path) -> dict:
+    """The report's figures, built again from the run's results (written into ``tmp_path``)."""
+    from calibgraph.pipelines.stages import flight_report
+
+    figures: dict = {}
+    flight_report.sections(tmp_path, ctx, figures)
+    return figures
+
+
+def _overlaps(a, b) -> bool:
+    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
+
+
+def check_figure(name: str, fig: svgplot.Figure) -> None:
+    """Units on every axis label drawn (an x axis without tick labels, above another on the same
+    time scale, has none); each legend right of its axes, clear of every axes and every other
+    legend, inside the figure; no line drawn with more points than two per pixel column, no path
+    with more than a few per pixel."""
+    legends = []
+    for ax in fig.axes:
+        assert UNIT.search(ax.ylabel), (name, ax.title, ax.ylabel)
+        if ax.show_xticks:
+            assert UNIT.search(ax.xlabel), (name, ax.title, ax.xlabel)
+        else:
+            assert not ax.xlabel and ax.x.shared, (name, ax.xlabel)
+        if ax.legend:
+            box = ax.legend_box()
+            assert ax.legend_entries() and box[0] >= ax.box[0] + ax.box[2], (name, box)
+            assert box[0] + box[2] <= fig.width and box[1] + box[3] <= fig.height, (name, box, fig.width)
+            assert not any(_overlaps(box, other.box) for other in fig.axes), (name, box)
+            legends.append(box)
+    assert legends, name
+    for i, a in enumerate(legends):
+        for b in legends[i + 1:]:
+            assert not _overlaps(a, b), (name, a, b)
+    svg = fig.svg()
+    for d in re.findall(r"<path d='(M[^']*)' stroke='#[0-9a-f]+' stroke-width", svg):
+        pairs = d.count(",")
+        assert pairs <= 2 * fig.width + 50, (name, pairs)
+
+
+def test_report_embeds_every_plot_and_each_is_a_valid_svg(report) -> None:
+    _, out = report
+    check_svgs(out, EXPECTED)
+
+
+def test_figures_have_units_legends_beside_and_the_data(report, tmp_path) -> None:
+    ctx, _ = report
+    figures = figures_of(ctx, tmp_path)
+    assert set(figures) == EXPECTED
+    for name, fig in figures.items():
+        check_figure(name, fig)
+    st, data = ctx.results["flight_states"], ctx.results["flight_data"]
+    (track,) = figures["flight_track.svg"].axes
+    (x0, x1), (y0, y1) = track.limits()
+    assert track.equal and np.isclose((x1 - x0) / track.box[2], (y1 - y0) / track.box[3])  # to scale
+    line = next(s for s in track.series if s.label == "estimated track (IMU)")
+    assert line.path and np.array_equal(line.x, st.p[:, 1]) and np.array_equal(line.y, st.p[:, 0])
+    assert x0 <= np.nanmin(data.gps_ned[:, 1]) and np.nanmax(data.gps_ned[:, 0]) <= y1  # every fix on the plot
+    (altitude,) = figures["flight_altitude.svg"].axes
+    band = next(s for s in altitude.series if s.kind == "band")
+    assert np.allclose(band.y[:, 1] - band.y[:, 0], 2 * st.sigma[:, 2])  # ±1σ about the estimate
+    biases = figures["flight_biases.svg"].axes
+    assert len({ax.xlim for ax in biases}) == 1 and [ax.show_xticks for ax in biases] == [False, False, True]
+    *residuals, hist = figures["flight_gps_residuals.svg"].axes
+    for ax in residuals:
+        lo, hi = ax.ylim
+        assert lo == -hi and all(np.all(np.abs(s.y) <= hi) for s in ax.series if s.kind == "dots")
+    (bars,) = [s for s in hist.series if s.kind == "bars"]
+    chi2 = flight_report_chi2(ctx)
+    inside = np.mean(chi2 <= 20.0)
+    assert np.sum(bars.y) * bars.width == pytest.approx(inside)  # a density over the fixes in range
+    assert hist.xlim == (0.0, 20.0)
+
+
+def flight_report_chi2(ctx) -> np.ndarray:
+    from calibgraph.pipelines.stages import flight_results
+
+    res = flight_results.residuals(ctx.results["flight_solution"], "gps")
+    return res["chi2"][res["dof"] == 3]
+
+
+def test_a_long_flight_is_drawn_with_what_the_pixels_show() -> None:
+    """A band over 100 000 samples: two points per pixel column on each edge; a track of 100 000
+    keyframes (no function of x): a few points per pixel it crosses, its far corner kept."""
+    fig = svgplot.Figure(700, 400)
+    ((ax,),) = fig.grid(left=100, right=100)  # 500 px wide
+    t = np.linspace(0.0, 1000.0, 100_000)
+    v = np.sin(t / 50.0)
+    v[54_321] = 5.0  # a spike in the band's top edge
+    ax.band(t, v - 0.1, v + 0.1, color="#123456")
+    (d,) = re.findall(r"<path d='([^']*)' fill='#123456'", fig.svg())
+    points = np.array([[float(c) for c in p.split(",")] for p in re.sub("[MLZ]", " ", d).split()])
+    assert len(points) <= 2 * (2 * 500 + 4)
+    top = ax.box[1] + ax.box[3] * 0.05 / 1.1  # the spike's pixel row (5 % margins)
+    assert np.isclose(points[:, 1].min(), top, atol=0.2)
+
+    fig = svgplot.Figure(600, 600)
+    ((ax,),) = fig.grid(left=50, right=50, top=50, bottom=50)  # 500 x 500 px
+    a = np.linspace(0.0, 20 * np.pi, 100_000)  # ten slow turns of a spiral
+    x, y = a * np.cos(a), a * np.sin(a)
+    ax.line(x, y, color="#123456", path=True)
+    ax.equal = True
+    (d,) = re.findall(r"<path d='([^']*)' stroke='#123456'", fig.svg())
+    drawn = np.array([[float(c) for c in p.split(",")] for p in d[1:].split()])
+    length_px = np.sum(np.hypot(np.diff(x), np.diff(y))) * ax.box[2] / (ax.xlim[1] - ax.xlim[0])
+    assert 0.2 * length_px < len(drawn) <= 1.5 * length_px < 100_000
+    fx, fy = ax._mappers()
+    far = np.argmax(np.hypot(x, y))
+    assert np.min(np.hypot(drawn[:, 0] - fx(x[far]), drawn[:, 1] - fy(y[far]))) < 1.5  # the outermost point stays
+
+
+def test_legend_titles_notes_markers_and_an_inverted_axis_are_drawn() -> None:
+    fig = svgplot.Figure(600, 300)
+    ((ax,),) = fig.grid(right=250)
+    ax.line([0, 1], [0, 1], label="a line")
+    ax.dots([0.5], [0.2], marker="x", label="an <outlier>")
+    ax.dots([0.2], [0.5], marker="o-open", label="start")
+    ax.note("RMS 1 m\n(inliers)")
+    ax.legend, ax.legend_title = True, "start → end"
+    ax.y.invert = True
+    root = ET.fromstring(fig.svg())
+    text = [" ".join(s.text for s in t.iter(f"{SVG_NS}tspan")) for t in root.iter(f"{SVG_NS}text")]
+    for label in ("start → end", "a line", "an <outlier>", "RMS 1 m (inliers)"):
+        assert label in text, (label, text)
+    box = ax.legend_box()
+    assert box[3] >= 5 * 12 and box[0] >= ax.box[0] + ax.box[2]
+    fx, fy = ax._mappers()
+    assert fy(1.0) > fy(0.0)  # inverted: larger values lower on the page
+    assert len(ax.series) == 4 and ax.series[-1].kind == "note"
+
+
+def test_the_flight_pipeline_does_not_import_matplotlib(session, tmp_path) -> None:
+    code = ("import sys; from pathlib import Path; from calibgraph.runner import InputSpec, run; "
+            f"run('flight', [InputSpec(Path({str(session)!r}))], Path({str(tmp_path / 'out')!r}), {SETS!r}); "
+            "print('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "False", done.stdout[-500:]
+    assert (tmp_path / "out" / "flight_track.svg").is_file()  # the report was drawn
 
 
 def test_report_page_has_the_parameter_table_and_the_outlier_count(report) -> None:
@@ -129,11 +300,11 @@ def test_chi2_density_integrates_to_one_with_mean_three() -> None:
     assert chi2_pdf(np.array([1.0]), 3)[0] == pytest.approx(np.exp(-0.5) / np.sqrt(2.0 * np.pi))
 
 
-def test_no_png_without_plots(session, tmp_path) -> None:
+def test_no_plot_file_without_plots(session, tmp_path) -> None:
     out = tmp_path / "out"
     run("flight", [InputSpec(session)], out, SETS + ["report.plots=false"])
     assert (out / "calibration.yaml").is_file()
-    assert list(out.glob("*.png")) == []
+    assert list(out.glob("*.svg")) == [] and list(out.glob("*.png")) == []
 
 
 def test_report_without_the_aiding_sensors_has_none_of_their_sections(report) -> None:
@@ -145,9 +316,9 @@ def test_report_without_the_aiding_sensors_has_none_of_their_sections(report) ->
     page = (out / "report.html").read_text(encoding="utf-8")
     for title in AIDING_TITLES:
         assert f"<h2>{title}</h2>" not in page
-    for marker in AIDING_IDS + tuple(AIDING_PNG):
+    for marker in AIDING_IDS + tuple(AIDING_SVG) + tuple(name[:-4] for name in AIDING_SVG):
         assert marker not in page
-    assert not AIDING_PNG & {p.name for p in out.glob("*.png")}
+    assert not AIDING_SVG & {p.name for p in out.glob("*.svg")}
     assert aiding_rows(f) == []
     for rows in AIDING_ROWS.values():
         for row in rows:
@@ -160,15 +331,8 @@ def test_report_with_the_aiding_sensors_embeds_their_figures(sensors_report) -> 
     present = [name for name in ("baro", "range", "laser", "mag") if getattr(aid, name) is not None]
     expected_present = {"baro", "range", "mag"} | ({"laser"} if out.name == "out_simulated" else set())
     assert set(present) == expected_present, present
+    check_svgs(out, EXPECTED | AIDING_SVG)
     page = (out / "report.html").read_text(encoding="utf-8")
-    embedded = re.findall(r"<img src='([^']+)'", page)
-    assert set(embedded) == EXPECTED | AIDING_PNG and len(embedded) == len(set(embedded)), embedded
-    assert {p.name for p in out.glob("*.png")} == set(embedded)
-    for name in AIDING_PNG:
-        path = out / name
-        assert 10_000 < path.stat().st_size < 1_500_000, (name, path.stat().st_size)
-        width, height = png_size(path)
-        assert 600 <= width <= 2000 and 300 <= height <= 1500, (name, width, height)
     titles = re.findall(r"<h2>([^<]+)</h2>", page)
     for title in AIDING_TITLES:
         assert title in titles, (title, titles)
@@ -178,6 +342,30 @@ def test_report_with_the_aiding_sensors_embeds_their_figures(sensors_report) -> 
     heights = page[page.index("<h2>Height sensors</h2>"):page.index("<h2>Aiding sensor biases</h2>")]
     for name in ("baro", "range", "laser"):
         assert (names[name] in heights) == (name in present), name
+
+
+def test_aiding_figures_have_units_legends_beside_and_the_data(sensors_report, tmp_path) -> None:
+    ctx, _ = sensors_report
+    figures = figures_of(ctx, tmp_path)
+    assert set(figures) == EXPECTED | AIDING_SVG
+    for name, fig in figures.items():
+        check_figure(name, fig)
+    aid = ctx.results["flight_aiding"]
+    present = [name for name in ("baro", "range", "laser") if getattr(aid, name) is not None]
+    heights = figures["flight_heights.svg"].axes
+    assert len(heights) == 2 * len(present) and len({ax.xlim for ax in heights}) == 1  # one time scale
+    assert [ax.show_xticks for ax in heights] == [False] * (len(heights) - 1) + [True]
+    for ax in heights[1::2]:  # the residuals: symmetric, outliers on the edge
+        lo, hi = ax.ylim
+        assert lo == -hi and all(np.all(np.abs(s.y) <= hi) for s in ax.series if s.kind == "dots")
+        assert ax.series[-1].kind == "note" and "RMS" in ax.series[-1].label
+    ground = figures["flight_aiding_biases.svg"].axes[-1]
+    assert ground.y.invert and "NED z" in ground.ylabel  # down drawn down
+    *_, hist = figures["flight_mag_residuals.svg"].axes
+    (bars,) = [s for s in hist.series if s.kind == "bars"]
+    m = ctx.results["flight"]["mag"]
+    assert np.sum(bars.y) * bars.width <= 1.0 + 1e-9 and hist.xlim == (-5.0, 5.0)
+    assert f"({3 * m['samples']})" in bars.label or f"({m['samples']})" in bars.label
 
 
 def test_report_with_the_aiding_sensors_has_their_tables(sensors_report) -> None:

@@ -1,8 +1,15 @@
 """Flight report: the track over the GPS fixes, the altitude, the bias tracks, the GPS residuals
-against the noise model, and the parameter table, as PNGs and ``report.html`` beside them. Where
-the log has them, the aiding sensors too: each height sensor against the estimated height, the
-barometer's and the magnetometer's bias tracks, the magnetometer's residuals, and what each
-sensor told the graph. A log without them gets the same report as before."""
+against the noise model, and the parameter table, as SVGs (:mod:`calibgraph.svgplot`) and
+``report.html`` beside them, which shows them inline. Where the log has them, the aiding sensors
+too: each height sensor against the estimated height, the barometer's and the magnetometer's bias
+tracks, the magnetometer's residuals, and what each sensor told the graph. A log without them gets
+the same report as before.
+
+Each plot is built by a ``figure_*`` function that returns the :class:`~calibgraph.svgplot.Figure`
+(its axes' labels, limits and series can be read before it is written) and written as
+``NAME.svg``. SVG drawing needs no plotting library: matplotlib's import and ``savefig`` took two
+thirds of a run on the bundled PX4 flight. The figures keep every sample; long series are cut to
+the axes' pixels when drawn (``svgplot.envelope``, ``thin_points``, ``thin_path``)."""
 
 from __future__ import annotations
 
@@ -12,36 +19,24 @@ from pathlib import Path
 
 import numpy as np
 
+from calibgraph import svgplot
 from calibgraph.pipelines.base import Context, ReportSection
 from calibgraph.pipelines.stages import flight_results
-from calibgraph.pipelines.stages.report import COLORS, html_table, plt, write_html  # plt: imported on first use
+from calibgraph.pipelines.stages.report import COLORS, html_table, write_html
+from calibgraph.svgplot import Axes, Figure
 
-MAX_POINTS = 4000  # per plotted line or cloud: more than any figure here has pixels across
 OUTLIER_CHI2 = 16.27  # chi-square, 3 dof, 0.999 (as flight_results counts them)
 CHI2_MAX = 20.0  # the histogram's range; beyond it, counted in the legend
-DPI = 100
-TRACK, FIXES, OUTLIER, REFERENCE = "#1f77b4", "0.55", "#d62728", "#ff7f0e"
+TRACK, FIXES, OUTLIER, REFERENCE = "#1f77b4", "#8c8c8c", "#d62728", "#ff7f0e"
+NOISE_BAND, STILL, HISTOGRAM = "#d1d1d1", "#ebebeb", "#9ecae1"
 AXES_NED = ("north", "east", "down")
 SENSOR_COLORS = {"baro": "#9467bd", "range": "#17becf", "laser": "#8c564b"}
 SENSOR_NAMES = {"gps": "GPS position", "gps_velocity": "GPS velocity", "baro": "barometer", "range": "range finder",
                 "laser": "2D laser", "mag": "magnetometer", "odometry": "wheel odometry"}
 OUTLIER_SIGMA = 3.0  # a sample beyond 3 sigma is an outlier (as flight_results counts them)
 WHITENED_MAX = 5.0  # the whitened histogram's range, in sigmas
-
-
-def _stride(n: int, limit: int = MAX_POINTS) -> slice:
-    """Every k-th sample, k the smallest that leaves at most ``limit``."""
-    return slice(None, None, max(1, math.ceil(n / limit)))
-
-
-def _legend_right(ax, **kw) -> None:
-    """The legend beside the axes, off the data."""
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, frameon=False, **kw)
-
-
-def _save(fig, path: Path) -> None:
-    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 3})  # zlib's default 6: 40% slower, 6% smaller
-    plt.close(fig)
+LEFT, RIGHT = 95, 280  # px: room for the tick and axis labels on the left, the legends on the right
+DOT = 3.0  # px: a GPS fix's or a sample's dot
 
 
 def _time_origin(t_first: float) -> float:
@@ -53,10 +48,32 @@ def _time_label(t0: float) -> str:
     return "time on the log clock [s]" if t0 == 0.0 else f"time [s] from t = {t0:.2f} s on the log clock"
 
 
-def _shade_still(ax, start, t0: float) -> None:
+def _shade_still(ax: Axes, start, t0: float) -> None:
     still = getattr(start, "still", None)
     if still is not None:
-        ax.axvspan(still.start - t0, still.end - t0, color="0.92", lw=0, zorder=0, label="still (start values)")
+        ax.spans(still.start - t0, still.end - t0, color=STILL, label="still (start values)")
+
+
+def _column(fig: Figure, ratios: list[float], gaps: list[float], *, top: float = 45, bottom: float = 60,
+            left: float = LEFT, right: float = RIGHT) -> list[Axes]:
+    """Axes stacked down the figure: heights in ``ratios`` of what the ``gaps`` (px, one fewer)
+    and the margins leave."""
+    height = fig.height - top - bottom - sum(gaps)
+    r = np.asarray(ratios, float)
+    heights = height * r / r.sum()
+    axes, y = [], float(top)
+    for k, h in enumerate(heights.tolist()):
+        axes.append(fig.add_axes(left, y, fig.width - left - right, h))
+        y += h + (gaps[k] if k < len(gaps) else 0.0)
+    return axes
+
+
+def _share_time(axes: list[Axes], t0: float) -> None:
+    """One time scale for ``axes``, its tick labels and label on the lowest only."""
+    svgplot.share([ax.x for ax in axes])
+    for ax in axes[:-1]:
+        ax.show_xticks = False
+    axes[-1].xlabel = _time_label(t0)
 
 
 def chi2_pdf(x: np.ndarray, dof: int = 3) -> np.ndarray:
@@ -66,6 +83,10 @@ def chi2_pdf(x: np.ndarray, dof: int = 3) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         out = np.where(x > 0, x ** (k2 - 1.0) * np.exp(-x / 2.0) / (2.0 ** k2 * math.gamma(k2)), 0.0)
     return out
+
+
+def normal_pdf(x: np.ndarray) -> np.ndarray:
+    return np.exp(-0.5 * np.asarray(x, float) ** 2) / math.sqrt(2.0 * math.pi)
 
 
 def reference_track(st, data) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -82,159 +103,168 @@ def reference_track(st, data) -> tuple[np.ndarray, np.ndarray, np.ndarray] | Non
 # -- the plots -------------------------------------------------------------------------------------
 
 
-def plot_track(path: Path, st, data, res: dict, ref) -> None:
-    """North over east: the estimated track, the GPS fixes, the outliers and the reference."""
+def figure_track(st, data, res: dict, ref) -> Figure:
+    """North over east, to scale: the estimated track, the GPS fixes, the outliers and the reference."""
     out = res["chi2"] > OUTLIER_CHI2
-    fig, ax = plt.subplots(figsize=(9.5, 7.0))
-    good = ~out
-    fixes = data.gps_ned[good]
-    s = _stride(len(fixes))
-    ax.plot(fixes[s, 1], fixes[s, 0], ".", ms=2.5, color=FIXES, zorder=1, label=f"GPS fixes ({len(data.gps_t)})")
+    fig = Figure(950, 700, "flight_track")
+    ((ax,),) = fig.grid(left=75, right=245, top=40, bottom=55)
+    fixes = data.gps_ned[~out]
+    ax.dots(fixes[:, 1], fixes[:, 0], color=FIXES, size=DOT, label=f"GPS fixes ({len(data.gps_t)})")
     if ref is not None:
-        rs = _stride(len(ref[0]))
-        ax.plot(ref[1][rs, 1], ref[1][rs, 0], "--", lw=1.2, color=REFERENCE, zorder=2,
+        ax.line(ref[1][:, 1], ref[1][:, 0], color=REFERENCE, width=1.2, style="--", path=True,
                 label="autopilot's estimate\n(moved by its mean offset)")
-    ks = _stride(len(st.t))
-    ax.plot(st.p[ks, 1], st.p[ks, 0], "-", lw=1.1, color=TRACK, zorder=3, label="estimated track (IMU)")
+    ax.line(st.p[:, 1], st.p[:, 0], color=TRACK, width=1.1, path=True, label="estimated track (IMU)")
     if out.any():
-        ax.plot(data.gps_ned[out, 1], data.gps_ned[out, 0], "x", ms=6, mew=1.5, color=OUTLIER, zorder=4,
+        ax.dots(data.gps_ned[out, 1], data.gps_ned[out, 0], color=OUTLIER, size=7, marker="x",
                 label=f"outliers: χ² > {OUTLIER_CHI2:g} ({int(out.sum())})")
-    ax.plot(st.p[0, 1], st.p[0, 0], "o", ms=8, mfc="none", mec="k", mew=1.5, zorder=5, label="start")
-    ax.plot(st.p[-1, 1], st.p[-1, 0], "s", ms=8, mfc="none", mec="k", mew=1.5, zorder=5, label="end")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("east [m]")
-    ax.set_ylabel("north [m]")
-    ax.grid(True, lw=0.4, color="0.85")
-    ax.set_title("Track over the GPS fixes (NED from the first fix)", fontsize=11)
-    _legend_right(ax)
-    fig.subplots_adjust(left=0.08, right=0.76, top=0.94, bottom=0.08)
-    _save(fig, path)
+    ax.dots(st.p[:1, 1], st.p[:1, 0], color="#000", size=10, marker="o-open", label="start")
+    ax.dots(st.p[-1:, 1], st.p[-1:, 0], color="#000", size=10, marker="s-open", label="end")
+    ax.equal = True
+    ax.xlabel, ax.ylabel = "east [m]", "north [m]"
+    ax.title = "Track over the GPS fixes (NED from the first fix)"
+    ax.legend = True
+    return fig
 
 
-def plot_altitude(path: Path, st, data, start, ref) -> None:
+def figure_altitude(st, data, start, ref) -> Figure:
     t0 = _time_origin(st.t[0])
-    fig, ax = plt.subplots(figsize=(11, 4.2))
+    fig = Figure(1100, 420, "flight_altitude")
+    ((ax,),) = fig.grid(right=RIGHT, top=40)
     _shade_still(ax, start, t0)
-    ks = _stride(len(st.t))
-    t, up, sig = st.t[ks] - t0, -st.p[ks, 2], st.sigma[ks, 2]
-    gs = _stride(len(data.gps_t))
-    ax.plot(data.gps_t[gs] - t0, -data.gps_ned[gs, 2], ".", ms=2.5, color=FIXES, label="GPS fixes")
+    t, up, sig = st.t - t0, -st.p[:, 2], st.sigma[:, 2]
+    ax.dots(data.gps_t - t0, -data.gps_ned[:, 2], color=FIXES, size=DOT, label="GPS fixes")
     if ref is not None:
-        rs = _stride(len(ref[0]))
-        ax.plot(ref[0][rs] - t0, -ref[1][rs, 2], "--", lw=1.2, color=REFERENCE,
+        ax.line(ref[0] - t0, -ref[1][:, 2], color=REFERENCE, width=1.2, style="--",
                 label="autopilot's estimate\n(moved by its mean offset)")
     if np.isfinite(sig).all():
-        ax.fill_between(t, up - sig, up + sig, color=TRACK, alpha=0.3, lw=0, label="±1σ")
-    ax.plot(t, up, "-", lw=1.1, color=TRACK, label="estimated (IMU)")
-    ax.set_xlabel(_time_label(t0))
-    ax.set_ylabel("altitude above the origin [m]")
-    ax.grid(True, lw=0.4, color="0.85")
-    ax.set_title(f"Altitude (−down); its 1σ {np.nanmedian(st.sigma[:, 2]):.2f} m median, "
-                 f"{np.nanmax(st.sigma[:, 2]):.2f} m at most", fontsize=11)
-    _legend_right(ax)
-    fig.subplots_adjust(left=0.07, right=0.8, top=0.92, bottom=0.12)
-    _save(fig, path)
+        ax.band(t, up - sig, up + sig, color=TRACK, alpha=0.3, label="±1σ")
+    ax.line(t, up, color=TRACK, width=1.1, label="estimated (IMU)")
+    ax.xlabel = _time_label(t0)
+    ax.ylabel = "altitude above the origin [m]"
+    ax.title = (f"Altitude (−down); its 1σ {np.nanmedian(st.sigma[:, 2]):.2f} m median, "
+                f"{np.nanmax(st.sigma[:, 2]):.2f} m at most")
+    ax.legend = True
+    return fig
 
 
-def plot_biases(path: Path, st, start) -> None:
+def figure_biases(st, start) -> Figure:
     t0 = _time_origin(st.t[0])
-    ks = _stride(len(st.t))
-    t = st.t[ks] - t0
+    t = st.t - t0
     panels = (
         (st.ba, st.sigma[:, 10:13], 1.0, "accelerometer\nbias [m/s²]", "xyz", "{:+.3f}", True),
         (st.bg, st.sigma[:, 13:16], 180.0 / np.pi, "gyroscope\nbias [deg/s]", "xyz", "{:+.3f}", True),
         # the receiver bias's three bands nearly coincide (it starts at 0 by definition): outlines
         (st.gps_bias, st.sigma[:, 16:19], 1.0, "GPS receiver\nbias [m]", ("N", "E", "D"), "{:+.2f}", False),
     )
-    fig, axes = plt.subplots(3, 1, figsize=(11, 8.4), sharex=True)
+    fig = Figure(1100, 840, "flight_biases")
+    axes = _column(fig, [1, 1, 1], [20, 20], top=40)
+    _share_time(axes, t0)
+    empty = []
     for ax, (value, sigma, scale, label, names, fmt, fill) in zip(axes, panels):
         _shade_still(ax, start, t0)
-        ax.set_ylabel(label)
-        ax.grid(True, lw=0.4, color="0.85")
+        ax.ylabel = label
         if not fill and not np.any(value) and not np.any(np.nan_to_num(sigma)):
-            ax.text(0.5, 0.5, "not estimated (gps.bias.model: none)", transform=ax.transAxes, ha="center",
-                    va="center", color="0.4")
+            empty.append(ax)
             continue
         for i, name in enumerate(names):
-            v, s = value[ks, i] * scale, sigma[ks, i] * scale
+            v, s = value[:, i] * scale, sigma[:, i] * scale
             if np.isfinite(s).all():
                 if fill:
-                    ax.fill_between(t, v - s, v + s, color=COLORS[i], alpha=0.2, lw=0)
+                    ax.band(t, v - s, v + s, color=COLORS[i], alpha=0.2)
                 else:
-                    ax.plot(t, v - s, t, v + s, color=COLORS[i], lw=0.7, ls=(0, (3, 3)))
-            ax.plot(t, v, lw=1.2, color=COLORS[i],
+                    ax.line(t, v - s, color=COLORS[i], width=0.7, style="--")
+                    ax.line(t, v + s, color=COLORS[i], width=0.7, style="--")
+            ax.line(t, v, color=COLORS[i], width=1.2,
                     label=f"{name}: {fmt.format(value[0, i] * scale)} → {fmt.format(value[-1, i] * scale)}")
-        _legend_right(ax, title="start → end;\n" + ("band" if fill else "dashed") + " ±1σ", title_fontsize=8)
-    axes[0].set_title("Bias tracks (random walks) with their ±1σ", fontsize=11)
-    axes[-1].set_xlabel(_time_label(t0))
-    fig.subplots_adjust(left=0.09, right=0.8, top=0.95, bottom=0.07, hspace=0.12)
-    _save(fig, path)
+        ax.legend = True
+        ax.legend_title = "start → end;\n" + ("band" if fill else "dashed") + " ±1σ"
+    for ax in empty:  # in the middle of the time axis the others set
+        ax.y.fixed = (-1.0, 1.0)
+        ax.text(float(np.mean(ax.xlim)), 0.0, "not estimated (gps.bias.model: none)", color="#666", size=12)
+    axes[0].title = "Bias tracks (random walks) with their ±1σ"
+    return fig
 
 
-def plot_residuals(path: Path, data, res: dict, t0: float) -> None:
+def _lim(r: np.ndarray, sigma: np.ndarray) -> float:
+    """A symmetric axis limit for residuals: their robust spread or the noise model's, not the outliers."""
+    ok = np.abs(r) <= OUTLIER_SIGMA * sigma
+    inl = r[ok] if ok.any() else r
+    mad = 1.4826 * np.median(np.abs(inl - np.median(inl))) if inl.size else 0.0
+    return max(6.0 * mad, 3.0 * float(np.median(sigma)) if sigma.size else 0.0, 1e-4)
+
+
+def _residual_panel(ax: Axes, t: np.ndarray, r: np.ndarray, sigma: np.ndarray, color: str, unit: str, name: str,
+                    *, out: np.ndarray | None = None, lim: float | None = None, scale: float = 1.0,
+                    fmt: str = "{:.3f}", sample: str = "sample", outlier: str | None = None,
+                    labels: bool = True) -> None:
+    """Residuals over time against the ±1σ of the noise model; outliers (``out``, by default
+    beyond 3σ) crossed, clipped to the axis's edge; the legend (beside the axes) has the inliers'
+    RMS as its last entry, the band and the dots only with ``labels``, the outliers unless
+    ``outlier`` (their entry's text; by default their count) is empty."""
+    order = np.argsort(t, kind="stable")
+    t, r, sigma = t[order], r[order] * scale, sigma[order] * scale
+    out = np.abs(r) > OUTLIER_SIGMA * sigma if out is None else np.asarray(out, bool)[order]
+    lim = _lim(r, sigma) if lim is None else lim
+    ax.band(t, -sigma, sigma, color=NOISE_BAND, label="±1σ of the noise model" if labels else "")
+    ax.hline(0.0, color="#000", width=0.6)
+    ti, ri = t[~out], r[~out]
+    ax.dots(ti, ri, color=color, size=DOT, label=sample if labels else "")
+    if out.any():
+        many = out.sum() > 300  # a cloud of crosses hides the inliers: smaller ones
+        what = f"beyond {OUTLIER_SIGMA:g}σ ({int(out.sum())})" if outlier is None else outlier
+        ax.dots(t[out], np.clip(r[out], -0.97 * lim, 0.97 * lim), color=OUTLIER, size=4 if many else 6, marker="x",
+                label=f"{what}\n(beyond the axis: on its edge)" if what else "")
+    ax.y.fixed = (-lim, lim)
+    rms = float(np.sqrt(np.mean(ri ** 2))) if ri.size else float("nan")
+    beyond = int((np.abs(r) > lim).sum())
+    more = f"; {beyond} beyond the axis" if beyond else ""
+    ax.note(f"{name}: RMS {fmt.format(rms)} {unit}\n(inliers){more}")
+    ax.legend = True
+
+
+def figure_gps_residuals(data, res: dict, t0: float) -> Figure:
     raw, chi2 = res["raw"], res["chi2"]
     out = chi2 > OUTLIER_CHI2
     t = data.gps_t - t0
-    fig = plt.figure(figsize=(11, 8.6))
-    grid = fig.add_gridspec(5, 1, height_ratios=[1, 1, 1, 0.45, 1.6], hspace=0.12)
-    axes = [fig.add_subplot(grid[0])]
-    axes += [fig.add_subplot(grid[i], sharex=axes[0]) for i in (1, 2)]
-    s = _stride(len(t))
-    ti, ri = t[~out], raw[~out]
-    si = _stride(len(ti))
+    fig = Figure(1100, 860, "flight_gps_residuals")
+    *axes, hist = _column(fig, [1, 1, 1, 1.6], [12, 12, 90], top=40)
+    _share_time(axes, t0)
     for i, ax in enumerate(axes):
-        r = raw[:, i]
-        inl = ri[:, i]
+        inl = raw[~out, i]
         mad = 1.4826 * np.median(np.abs(inl - np.median(inl))) if inl.size else 0.0
         lim = max(6.0 * mad, 3.0 * float(np.median(data.gps_sigma[:, i])), 1e-3)
-        ax.fill_between(t[s], -data.gps_sigma[s, i], data.gps_sigma[s, i], color="0.82", lw=0,
-                        label="±1σ of the noise model")
-        ax.axhline(0.0, color="k", lw=0.6)
-        ax.plot(ti[si], inl[si], ".", ms=2.5, color=COLORS[i], label="fix")
-        if out.any():
-            ax.plot(t[out], np.clip(r[out], -0.97 * lim, 0.97 * lim), "x", ms=5, mew=1.3, color=OUTLIER,
-                    label=f"outlier, χ² > {OUTLIER_CHI2:g}\n(beyond the axis: on its edge)")
-        beyond = int((np.abs(r) > lim).sum())
-        ax.set_ylim(-lim, lim)
-        rms = float(np.sqrt(np.mean(inl ** 2))) if inl.size else float("nan")
-        ax.set_ylabel(f"{AXES_NED[i]} [m]")
-        more = f"; {beyond} beyond the axis" if beyond else ""
-        ax.text(1.01, 0.05, f"{AXES_NED[i]}: RMS {rms:.3f} m\n(inliers){more}",
-                transform=ax.transAxes, va="bottom", fontsize=8)
-        ax.grid(True, lw=0.4, color="0.85")
-        if i < 2:
-            ax.tick_params(labelbottom=False)
-    _legend_right(axes[0])
-    axes[0].set_title("GPS residuals: predicted antenna position − fix", fontsize=11)
-    axes[2].set_xlabel(_time_label(t0))
+        _residual_panel(ax, t, raw[:, i], data.gps_sigma[:, i], COLORS[i], "m", AXES_NED[i], out=out, lim=lim,
+                        sample="fix", labels=i == 0,  # the same fixes on every axis: their entry once
+                        outlier=f"outlier, χ² > {OUTLIER_CHI2:g}" if i == 0 else "")
+        ax.ylabel = f"{AXES_NED[i]} [m]"
+    axes[0].title = "GPS residuals: predicted antenna position − fix"
 
-    ax = fig.add_subplot(grid[4])
     c = chi2[res["dof"] == 3]
     bins = np.linspace(0.0, CHI2_MAX, 41)
     counts, _ = np.histogram(c, bins=bins)
     density = counts / max(len(c), 1) / (bins[1] - bins[0])
-    ax.stairs(density, bins, fill=True, color="#9ecae1", label=f"whitened residual² of each fix ({len(c)})")
+    hist.bars((bins[:-1] + bins[1:]) / 2, density, width=bins[1] - bins[0], color=HISTOGRAM,
+              label=f"whitened residual² of each fix ({len(c)})")
     x = np.linspace(0.02, CHI2_MAX, 300)
-    ax.plot(x, chi2_pdf(x, 3), color="k", lw=1.4, label="χ²(3) density: what the\nnoise model claims")
+    hist.line(x, chi2_pdf(x, 3), color="#000", width=1.4, label="χ²(3) density: what the\nnoise model claims")
     n_out = int((c > OUTLIER_CHI2).sum())
-    ax.axvline(OUTLIER_CHI2, color=OUTLIER, ls="--", lw=1.2,
+    hist.vline(OUTLIER_CHI2, color=OUTLIER, style="--", width=1.2,
                label=f"outlier threshold (p = 0.001):\n{n_out} beyond ({100.0 * n_out / max(len(c), 1):.1f}%, "
                      f"0.1% expected)")
     over = int((c > CHI2_MAX).sum())
     if over:
-        ax.plot([], [], " ", label=f"{over} beyond χ² = {CHI2_MAX:g} (not shown)")
+        hist.note(f"{over} beyond χ² = {CHI2_MAX:g} (not shown)")
     inl = c[c <= OUTLIER_CHI2]
     mean = float(np.mean(inl) / 3.0) if inl.size else float("nan")
-    ax.set_xlim(0, CHI2_MAX)
-    ax.set_ylim(0, max(0.3, 1.1 * float(density.max(initial=0.0))))
-    ax.set_xlabel("χ² of a fix: whitened squared residual, 3 dof [1]")
-    ax.set_ylabel("probability density [1]")
-    ax.set_title(f"Whitened residuals against the noise model: χ²/dof of the inliers {mean:.2f} "
-                 "(1 if the sigmas are right)", fontsize=10)
-    ax.grid(True, lw=0.4, color="0.85")
-    _legend_right(ax)
-    fig.subplots_adjust(left=0.07, right=0.76, top=0.95, bottom=0.07)
-    _save(fig, path)
+    hist.x.fixed = (0.0, CHI2_MAX)
+    hist.y.fixed = (0.0, max(0.3, 1.1 * float(density.max(initial=0.0))))
+    hist.xlabel = "χ² of a fix: whitened squared residual, 3 dof [1]"
+    hist.ylabel = "probability density [1]"
+    hist.title = (f"Whitened residuals against the noise model: χ²/dof of the inliers {mean:.2f} "
+                  "(1 if the sigmas are right)")
+    hist.title_size = 12.0
+    hist.legend = True
+    return fig
 
 
 # -- the aiding sensors ----------------------------------------------------------------------------
@@ -248,46 +278,6 @@ def _aiding(sol):
 
 def _sensor_offset(sol, name: str) -> float:
     return float(flight_results.constant(sol, f"{name}.time_offset")[0][0])
-
-
-def _lim(r: np.ndarray, sigma: np.ndarray) -> float:
-    """A symmetric axis limit for residuals: their robust spread or the noise model's, not the outliers."""
-    ok = np.abs(r) <= OUTLIER_SIGMA * sigma
-    inl = r[ok] if ok.any() else r
-    mad = 1.4826 * np.median(np.abs(inl - np.median(inl))) if inl.size else 0.0
-    return max(6.0 * mad, 3.0 * float(np.median(sigma)) if sigma.size else 0.0, 1e-4)
-
-
-def _residual_panel(ax, t: np.ndarray, r: np.ndarray, sigma: np.ndarray, color: str, unit: str, name: str,
-                    scale: float = 1.0, fmt: str = "{:.3f}", stats_in_legend: bool = False) -> None:
-    """Residuals over time against the ±1σ of the noise model; outliers (beyond 3σ) crossed,
-    clipped to the axis's edge; the inliers' RMS beside the axes (or as the legend's last entry)."""
-    order = np.argsort(t, kind="stable")
-    t, r, sigma = t[order], r[order] * scale, sigma[order] * scale
-    out = np.abs(r) > OUTLIER_SIGMA * sigma
-    lim = _lim(r, sigma)
-    s = _stride(len(t))
-    ax.fill_between(t[s], -sigma[s], sigma[s], color="0.82", lw=0, label="±1σ of the noise model")
-    ax.axhline(0.0, color="k", lw=0.6)
-    ti, ri = t[~out], r[~out]
-    si = _stride(len(ti))
-    ax.plot(ti[si], ri[si], ".", ms=2.5, color=color, label="sample")
-    if out.any():
-        many = out.sum() > 300  # a cloud of crosses hides the inliers: smaller ones
-        so = _stride(int(out.sum()))
-        ax.plot(t[out][so], np.clip(r[out][so], -0.97 * lim, 0.97 * lim), "x", ms=3 if many else 5,
-                mew=0.7 if many else 1.3, color=OUTLIER,
-                label=f"beyond {OUTLIER_SIGMA:g}σ ({int(out.sum())})\n(beyond the axis: on its edge)")
-    ax.set_ylim(-lim, lim)
-    rms = float(np.sqrt(np.mean(ri ** 2))) if ri.size else float("nan")
-    beyond = int((np.abs(r) > lim).sum())
-    more = f"; {beyond} beyond the axis" if beyond else ""
-    stats = f"{name}: RMS {fmt.format(rms)} {unit}\n(inliers){more}"
-    if stats_in_legend:
-        ax.plot([], [], " ", label=stats)
-    else:
-        ax.text(1.01, 0.02, stats, transform=ax.transAxes, va="bottom", fontsize=8)
-    ax.grid(True, lw=0.4, color="0.85")
 
 
 def height_series(sol, st) -> list[dict]:
@@ -325,52 +315,6 @@ def height_series(sol, st) -> list[dict]:
     return out
 
 
-def plot_heights(path: Path, st, series: list[dict], start) -> None:
-    """Each height sensor against the height it measures, its residuals below."""
-    t0 = _time_origin(st.t[0])
-    n = len(series)
-    fig = plt.figure(figsize=(11, 3.9 * n + 0.8))
-    ratios = []
-    for i in range(n):
-        ratios += [2.0, 1.0] + ([0.35] if i < n - 1 else [])
-    grid = fig.add_gridspec(len(ratios), 1, height_ratios=ratios, hspace=0.12)
-    ks = _stride(len(st.t))
-    axes, row = [], 0
-    for i, s in enumerate(series):
-        color = SENSOR_COLORS[s["name"]]
-        ax = fig.add_subplot(grid[row], sharex=axes[0] if axes else None)
-        res_ax = fig.add_subplot(grid[row + 1], sharex=ax)
-        axes += [ax, res_ax]
-        row += 3
-        _shade_still(ax, start, t0)
-        ms = _stride(len(s["t"]))
-        ax.plot(s["t"][ms] - t0, s["h"][ms], ".", ms=2.5, color=color, zorder=3,
-                label=f"{s['label']} ({len(s['t'])})")
-        est, sig = s["estimate"][ks], s["estimate_sigma"]
-        if sig is not None and np.isfinite(sig).all():
-            ax.fill_between(st.t[ks] - t0, est - sig[ks], est + sig[ks], color=TRACK, alpha=0.25, lw=0, zorder=1,
-                            label="±1σ of the estimate")
-        ax.plot(st.t[ks] - t0, est, "-", lw=1.0, color=TRACK, zorder=2, label=s["estimate_label"])
-        ax.set_ylabel(s["ylabel"])
-        ax.grid(True, lw=0.4, color="0.85")
-        ax.tick_params(labelbottom=False)
-        stream = s["stream"].split(" (")[0]  # "baro[0] /baro", without the reader's long description
-        name = SENSOR_NAMES[s["name"]]
-        ax.set_title(f"{name[0].upper() + name[1:]} ({stream}) against the estimated height", fontsize=10)
-        _legend_right(ax)
-        res = s["res"]
-        if res:
-            _residual_panel(res_ax, res["t"] - s["res_offset"] - t0, res["raw"][:, 0], res["sigma"][:, 0], color,
-                            "m", "residual", fmt="{:.3f}", stats_in_legend=True)
-            _legend_right(res_ax, title="predicted − measured", title_fontsize=8)
-        res_ax.set_ylabel(s["res_label"])
-        if i < n - 1:
-            res_ax.tick_params(labelbottom=False)
-    axes[-1].set_xlabel(_time_label(t0))
-    fig.subplots_adjust(left=0.09, right=0.76, top=1.0 - 0.35 / fig.get_figheight(),
-                        bottom=0.55 / fig.get_figheight())
-    _save(fig, path)
-
 
 def baro_minus_gps(sol, data, st, res_gps: dict, gps_offset: float):
     """The barometer's raw height minus the GPS height at each inlier fix (both on the state
@@ -386,15 +330,55 @@ def baro_minus_gps(sol, data, st, res_gps: dict, gps_offset: float):
     return tg[ok], np.interp(tg[ok], tb, aid.baro.height) + data.gps_ned[ok, 2]
 
 
-def plot_aiding_biases(path: Path, sol, st, start, versus_gps, mag_units: str) -> list[str]:
+
+
+def figure_heights(st, series: list[dict], start) -> Figure:
+    """Each height sensor against the height it measures, its residuals below."""
+    t0 = _time_origin(st.t[0])
+    n = len(series)
+    fig = Figure(1100, 420 * n + 60, "flight_heights")
+    ratios, gaps = [], []
+    for i in range(n):
+        ratios += [2.0, 1.0]
+        gaps += [12.0] + ([50.0] if i < n - 1 else [])
+    axes = _column(fig, ratios, gaps, top=40)
+    _share_time(axes, t0)
+    t = st.t - t0
+    for i, s in enumerate(series):
+        color = SENSOR_COLORS[s["name"]]
+        ax, res_ax = axes[2 * i], axes[2 * i + 1]
+        _shade_still(ax, start, t0)
+        est, sig = s["estimate"], s["estimate_sigma"]
+        if sig is not None and np.isfinite(sig).all():
+            ax.band(t, est - sig, est + sig, color=TRACK, alpha=0.25, label="±1σ of the estimate")
+        ax.line(t, est, color=TRACK, width=1.0, label=s["estimate_label"])
+        ax.dots(s["t"] - t0, s["h"], color=color, size=DOT, label=f"{s['label']} ({len(s['t'])})")  # over the line
+        ax.ylabel = s["ylabel"]
+        stream = s["stream"].split(" (")[0]  # "baro[0] /baro", without the reader's long description
+        name = SENSOR_NAMES[s["name"]]
+        ax.title = f"{name[0].upper() + name[1:]} ({stream}) against the estimated height"
+        ax.title_size = 12.0
+        ax.legend = True
+        res = s["res"]
+        if res:
+            _residual_panel(res_ax, res["t"] - s["res_offset"] - t0, res["raw"][:, 0], res["sigma"][:, 0], color,
+                            "m", "residual", fmt="{:.3f}")
+            res_ax.legend_title = "predicted − measured"
+        res_ax.ylabel = s["res_label"]
+    return fig
+
+
+BARO_MINUS_GPS = "barometer − GPS height\nat each fix (the bias as\nthe GPS sees it)"
+
+
+def figure_aiding_biases(sol, st, start, versus_gps, mag_units: str) -> tuple[Figure, list[str]]:
     """The barometer's bias (with the barometer − GPS height for comparison), the magnetometer's
     hard iron and the ground plane's height, each over the flight with its ±1σ band; returns the
-    panels drawn."""
+    figure and the panels drawn."""
     from calibgraph.pipelines.stages.flight_graph import BARO_BIAS, MAG_BIAS
 
     t0 = _time_origin(st.t[0])
-    ks = _stride(len(st.t))
-    t = st.t[ks] - t0
+    t = st.t - t0
     panels = []
     baro = flight_results.chain(sol, BARO_BIAS) if "baro_bias" in st.extra else None
     if baro is not None:
@@ -405,131 +389,110 @@ def plot_aiding_biases(path: Path, sol, st, start, versus_gps, mag_units: str) -
     ground = flight_results.ground_track(sol) if "ground_z" in st.extra else None
     if ground is not None:
         panels.append("ground")
-    fig, axes = plt.subplots(len(panels), 1, figsize=(11, 0.6 + 2.9 * len(panels)), sharex=True, squeeze=False)
-    axes = axes[:, 0]
+    fig = Figure(1100, 100 + 290 * len(panels), "flight_aiding_biases")
+    axes = _column(fig, [1.0] * len(panels), [20.0] * (len(panels) - 1), top=40)
+    _share_time(axes, t0)
     for ax, name in zip(axes, panels):
         _shade_still(ax, start, t0)
-        ax.grid(True, lw=0.4, color="0.85")
+        ax.legend = True
         if name == "baro":
-            v, sg = baro[0][ks, 0], baro[1][ks, 0]
+            v, sg = baro[0][:, 0], baro[1][:, 0]
             if versus_gps is not None:
-                gs = _stride(len(versus_gps[0]))
-                ax.plot(versus_gps[0][gs] - t0, versus_gps[1][gs], ".", ms=2.5, color=FIXES, zorder=1,
-                        label="barometer − GPS height\nat each fix (the bias as\nthe GPS sees it)")
+                ax.dots(versus_gps[0] - t0, versus_gps[1], color=FIXES, size=DOT, label=BARO_MINUS_GPS)
             if np.isfinite(sg).all():
-                ax.fill_between(t, v - sg, v + sg, color=SENSOR_COLORS["baro"], alpha=0.25, lw=0, zorder=2,
-                                label="±1σ")
-            ax.plot(t, v, lw=1.3, color=SENSOR_COLORS["baro"], zorder=3,
+                ax.band(t, v - sg, v + sg, color=SENSOR_COLORS["baro"], alpha=0.25, label="±1σ")
+            ax.line(t, v, color=SENSOR_COLORS["baro"], width=1.3,
                     label=f"estimated: {baro[0][0, 0]:+.2f} → {baro[0][-1, 0]:+.2f} m")
             if versus_gps is not None:  # the GPS's scatter must not hide the track
                 lo, hi = float(np.nanmin(v - np.nan_to_num(sg))), float(np.nanmax(v + np.nan_to_num(sg)))
                 spread = np.percentile(versus_gps[1], [2, 98])
                 pad = 0.1 * max(hi - lo, spread[1] - spread[0], 0.1)
-                ax.set_ylim(min(lo, spread[0]) - pad, max(hi, spread[1]) + pad)
-            ax.set_ylabel("barometer\nbias [m]")
-            _legend_right(ax, title="height = −p_z + bias;\nstart → end", title_fontsize=8)
+                ax.y.fixed = (min(lo, spread[0]) - pad, max(hi, spread[1]) + pad)
+            ax.ylabel = "barometer\nbias [m]"
+            ax.legend_title = "height = −p_z + bias;\nstart → end"
         elif name == "mag":
             for i, a in enumerate("xyz"):
-                v, sg = mag[0][ks, i], mag[1][ks, i]
+                v, sg = mag[0][:, i], mag[1][:, i]
                 if np.isfinite(sg).all():
-                    ax.fill_between(t, v - sg, v + sg, color=COLORS[i], alpha=0.2, lw=0)
-                ax.plot(t, v, lw=1.2, color=COLORS[i],
-                        label=f"{a}: {mag[0][0, i]:+.4f} → {mag[0][-1, i]:+.4f}")
-            ax.set_ylabel(f"magnetometer\nhard iron [{mag_units}]")
-            _legend_right(ax, title="magnetometer frame;\nstart → end; band ±1σ", title_fontsize=8)
+                    ax.band(t, v - sg, v + sg, color=COLORS[i], alpha=0.2)
+                ax.line(t, v, color=COLORS[i], width=1.2, label=f"{a}: {mag[0][0, i]:+.4f} → {mag[0][-1, i]:+.4f}")
+            ax.ylabel = f"magnetometer\nhard iron [{mag_units}]"
+            ax.legend_title = "magnetometer frame;\nstart → end; band ±1σ"
         else:
-            v, sg = ground[0][ks], ground[1][ks]
+            v, sg = ground[0], ground[1]
             if np.isfinite(sg).all():
-                ax.fill_between(t, v - sg, v + sg, color=SENSOR_COLORS["range"], alpha=0.25, lw=0, label="±1σ")
-            ax.plot(t, v, lw=1.3, color=SENSOR_COLORS["range"],
+                ax.band(t, v - sg, v + sg, color=SENSOR_COLORS["range"], alpha=0.25, label="±1σ")
+            ax.line(t, v, color=SENSOR_COLORS["range"], width=1.3,
                     label=f"{ground[0][0]:+.2f} → {ground[0][-1]:+.2f} m")
-            ax.invert_yaxis()  # NED z: down is down on the page
-            ax.set_ylabel("ground plane's\nNED z [m] (down)")
-            _legend_right(ax, title="under the vehicle;\nstart → end", title_fontsize=8)
-    axes[0].set_title("Aiding sensors' bias tracks (random walks) with their ±1σ", fontsize=11)
-    axes[-1].set_xlabel(_time_label(t0))
-    fig.subplots_adjust(left=0.09, right=0.78, top=1.0 - 0.4 / fig.get_figheight(),
-                        bottom=0.5 / fig.get_figheight(), hspace=0.12)
-    _save(fig, path)
-    return panels
+            ax.y.invert = True  # NED z: down is down on the page
+            ax.ylabel = "ground plane's NED z\n(down on the page) [m]"
+            ax.legend_title = "under the vehicle;\nstart → end"
+    axes[0].title = "Aiding sensors' bias tracks (random walks) with their ±1σ"
+    return fig, panels
 
 
-def normal_pdf(x: np.ndarray) -> np.ndarray:
-    return np.exp(-0.5 * np.asarray(x, float) ** 2) / math.sqrt(2.0 * math.pi)
-
-
-def plot_mag_residuals(path: Path, st, res: dict, offset: float, units: str) -> None:
+def figure_mag_residuals(st, res: dict, offset: float, units: str) -> Figure:
     """The in-flight magnetometer's residuals per axis over time, and the histogram of the
     whitened residuals against the standard normal the noise model claims."""
     t0 = _time_origin(st.t[0])
     t = res["t"] - offset - t0
     raw, sigma = res["raw"], res["sigma"]
     scale, unit = (1e3, "mG") if units.strip().lower() == "gauss" else (1.0, units)
-    fig = plt.figure(figsize=(11, 8.6))
-    grid = fig.add_gridspec(5, 1, height_ratios=[1, 1, 1, 0.45, 1.6], hspace=0.12)
-    axes = [fig.add_subplot(grid[0])]
-    axes += [fig.add_subplot(grid[i], sharex=axes[0]) for i in (1, 2)]
+    fig = Figure(1100, 860, "flight_mag_residuals")
+    *axes, hist = _column(fig, [1, 1, 1, 1.6], [12, 12, 90], top=40)
+    _share_time(axes, t0)
     for i, ax in enumerate(axes):
-        _residual_panel(ax, t, raw[:, i], sigma[:, i], COLORS[i], unit, "xyz"[i], scale=scale, fmt="{:.2f}")
-        ax.set_ylabel(f"{'xyz'[i]} [{unit}]")
-        if i < 2:
-            ax.tick_params(labelbottom=False)
-    _legend_right(axes[0])
-    axes[0].set_title("Magnetometer residuals in flight: predicted field (R_bmᵀ Rᵀ m_e + b) − reading",
-                      fontsize=11)
-    axes[2].set_xlabel(_time_label(t0))
+        _residual_panel(ax, t, raw[:, i], sigma[:, i], COLORS[i], unit, "xyz"[i], scale=scale, fmt="{:.2f}",
+                        labels=i == 0)
+        ax.ylabel = f"{'xyz'[i]} [{unit}]"
+    axes[0].title = "Magnetometer residuals in flight: predicted field (R_bmᵀ Rᵀ m_e + b) − reading"
 
-    ax = fig.add_subplot(grid[4])
     w = (raw / sigma).ravel()
     bins = np.linspace(-WHITENED_MAX, WHITENED_MAX, 51)
     counts, _ = np.histogram(w, bins=bins)
     density = counts / max(len(w), 1) / (bins[1] - bins[0])
-    ax.stairs(density, bins, fill=True, color="#9ecae1", label=f"whitened residual, each axis ({len(w)})")
+    hist.bars((bins[:-1] + bins[1:]) / 2, density, width=bins[1] - bins[0], color=HISTOGRAM,
+              label=f"whitened residual, each axis ({len(w)})")
     x = np.linspace(-WHITENED_MAX, WHITENED_MAX, 300)
-    ax.plot(x, normal_pdf(x), color="k", lw=1.4, label="N(0, 1) density: what the\nnoise model claims")
+    hist.line(x, normal_pdf(x), color="#000", width=1.4, label="N(0, 1) density: what the\nnoise model claims")
     for sgn in (-1, 1):
-        ax.axvline(sgn * OUTLIER_SIGMA, color=OUTLIER, ls="--", lw=1.0,
-                   label=f"±{OUTLIER_SIGMA:g}σ" if sgn > 0 else None)
+        hist.vline(sgn * OUTLIER_SIGMA, color=OUTLIER, style="--", width=1.0,
+                   label=f"±{OUTLIER_SIGMA:g}σ" if sgn > 0 else "")
     over = int((np.abs(w) > WHITENED_MAX).sum())
     if over:
-        ax.plot([], [], " ", label=f"{over} beyond ±{WHITENED_MAX:g}σ (not shown)")
+        hist.note(f"{over} beyond ±{WHITENED_MAX:g}σ (not shown)")
     inl = w[np.abs(w) <= OUTLIER_SIGMA]
     std = float(np.std(inl)) if inl.size else float("nan")
-    ax.set_xlim(-WHITENED_MAX, WHITENED_MAX)
-    ax.set_ylim(0, max(0.5, 1.1 * float(density.max(initial=0.0))))
-    ax.set_xlabel(f"residual / σ of the noise model (σ = {float(np.median(sigma)) * scale:.2g} {unit}) [1]")
-    ax.set_ylabel("probability density [1]")
-    ax.set_title(f"Whitened residuals against the noise model: their spread within ±{OUTLIER_SIGMA:g}σ "
-                 f"{std:.2f} (0.99 if the sigma is right)", fontsize=10)
-    ax.grid(True, lw=0.4, color="0.85")
-    _legend_right(ax)
-    fig.subplots_adjust(left=0.07, right=0.76, top=0.95, bottom=0.07)
-    _save(fig, path)
+    hist.x.fixed = (-WHITENED_MAX, WHITENED_MAX)
+    hist.y.fixed = (0.0, max(0.5, 1.1 * float(density.max(initial=0.0))))
+    hist.xlabel = f"residual / σ of the noise model (σ = {float(np.median(sigma)) * scale:.2g} {unit}) [1]"
+    hist.ylabel = "probability density [1]"
+    hist.title = (f"Whitened residuals against the noise model: their spread within ±{OUTLIER_SIGMA:g}σ "
+                  f"{std:.2f} (0.99 if the sigma is right)")
+    hist.title_size = 12.0
+    hist.legend = True
+    return fig
 
 
-def plot_agreement(path: Path, points: dict, fits: dict) -> None:
+def figure_agreement(points: dict, fits: dict) -> Figure:
     """The barometer's height against each range sensor's, with the fitted line."""
-    fig, ax = plt.subplots(figsize=(9.5, 5.6))
-    lo, hi = np.inf, -np.inf
+    fig = Figure(950, 560, "flight_height_agreement")
+    ((ax,),) = fig.grid(left=75, right=265, top=40, bottom=55)
+    first = next(iter(points))
     for group, (x, y) in points.items():
         fit = fits[f"{group}_vs_baro"]
         color = SENSOR_COLORS[group]
-        s = _stride(len(x))
-        ax.plot(x[s], y[s], ".", ms=3, color=color, alpha=0.6, label=f"{SENSOR_NAMES[group]} ({len(x)})")
+        ax.dots(x, y, color=color, size=3.5, alpha=0.6, label=f"{SENSOR_NAMES[group]} ({len(x)})")
         xs = np.array([np.min(x), np.max(x)])
-        ax.plot(xs, fit["slope"] * xs + fit["offset_m"], "-", lw=1.6, color=color,
-                label=f"fit: {fit['slope']:.3f} h {fit['offset_m']:+.2f} m\n"
-                      f"residual RMS {fit['residual_rms_m']:.2f} m")
-        ax.plot(xs, xs + fit["offset_m"], ":", lw=1.2, color="k",
-                label="slope 1 through the same offset" if group == next(iter(points)) else None)
-        lo, hi = min(lo, xs[0]), max(hi, xs[1])
-    ax.set_xlabel("height above the ground from the range sensor, lever arm and attitude removed [m]")
-    ax.set_ylabel("barometer height, its bias removed [m]")
-    ax.set_title("Barometer against the range sensors: slope 1 if the barometer's scale is right", fontsize=11)
-    ax.grid(True, lw=0.4, color="0.85")
-    _legend_right(ax)
-    fig.subplots_adjust(left=0.09, right=0.72, top=0.93, bottom=0.1)
-    _save(fig, path)
+        ax.line(xs, fit["slope"] * xs + fit["offset_m"], color=color, width=1.6,
+                label=f"fit: {fit['slope']:.3f} h {fit['offset_m']:+.2f} m\nresidual RMS {fit['residual_rms_m']:.2f} m")
+        ax.line(xs, xs + fit["offset_m"], color="#000", width=1.2, style=":",
+                label="slope 1 through the same offset" if group == first else "")
+    ax.xlabel = "height above the ground from the range sensor, lever arm and attitude removed [m]"
+    ax.ylabel = "barometer height, its bias removed [m]"
+    ax.title = "Barometer against the range sensors: slope 1 if the barometer's scale is right"
+    ax.legend = True
+    return fig
 
 
 # -- the tables ------------------------------------------------------------------------------------
@@ -708,7 +671,16 @@ def parameters_html(f: dict, notes: list[str]) -> str:
 # -- the report ------------------------------------------------------------------------------------
 
 
-def sections(out: Path, ctx: Context) -> list[ReportSection]:
+def _save(fig: Figure, out: Path, figures: dict[str, Figure] | None) -> None:
+    """``NAME.svg`` (NAME the figure's), and the figure into ``figures`` under that file name."""
+    fig.save(out / f"{fig.name}.svg")
+    if figures is not None:
+        figures[f"{fig.name}.svg"] = fig
+
+
+def sections(out: Path, ctx: Context, figures: dict[str, Figure] | None = None) -> list[ReportSection]:
+    """The report's sections, their figures written into ``out`` as SVGs (and put into ``figures``
+    by file name, for a caller that reads them back)."""
     r = ctx.results
     data, start, sol, st, f = (r["flight_data"], r["flight_start"], r["flight_solution"], r["flight_states"],
                                r["flight"])
@@ -717,14 +689,14 @@ def sections(out: Path, ctx: Context) -> list[ReportSection]:
     t0 = _time_origin(st.t[0])
     n_out = int((res["chi2"] > OUTLIER_CHI2).sum())
 
-    plot_track(out / "flight_track.png", st, data, res, ref)
+    _save(figure_track(st, data, res, ref), out, figures)
     track_caption = ("North over east: the estimated track (the IMU's position at each keyframe) over the GPS "
                      f"fixes; {n_out} outliers (χ² > {OUTLIER_CHI2:g}) crossed"
                      + ("; the autopilot's own track, moved by its mean offset to ours "
                         f"({', '.join(f'{x:+.2f}' for x in ref[2])} m NED)" if ref is not None else ""))
-    plot_altitude(out / "flight_altitude.png", st, data, start, ref)
-    plot_biases(out / "flight_biases.png", st, start)
-    plot_residuals(out / "flight_gps_residuals.png", data, res, t0)
+    _save(figure_altitude(st, data, start, ref), out, figures)
+    _save(figure_biases(st, start), out, figures)
+    _save(figure_gps_residuals(data, res, t0), out, figures)
     g = f["gps"]
     share = 100.0 * n_out / max(len(res["chi2"]), 1)
     status = (f"<p>{f['duration_s']:.1f} s of flight, {f['keyframes']} keyframes, {g['fixes']} GPS fixes; the solve "
@@ -735,26 +707,27 @@ def sections(out: Path, ctx: Context) -> list[ReportSection]:
                         f"{n_out} fixes ({share:.1f}%) are outliers.") + "</p>")
     return [
         ReportSection("Track", status, [
-            ("flight_track.png", track_caption),
-            ("flight_altitude.png", "Altitude above the origin (−down) with its ±1σ band, the GPS fixes"
+            ("flight_track.svg", track_caption),
+            ("flight_altitude.svg", "Altitude above the origin (−down) with its ±1σ band, the GPS fixes"
              + (" and the autopilot's estimate" if ref is not None else "")),
         ]),
         ReportSection("Biases", "", [
-            ("flight_biases.png", "Accelerometer, gyroscope and GPS receiver biases over the flight with their ±1σ "
+            ("flight_biases.svg", "Accelerometer, gyroscope and GPS receiver biases over the flight with their ±1σ "
              "bands; the receiver bias is zero at the first fix by definition"),
         ]),
         ReportSection("GPS residuals", "", [
-            ("flight_gps_residuals.png",
+            ("flight_gps_residuals.svg",
              f"GPS residuals (predicted antenna position − fix) per axis, and the histogram of the whitened squared "
              f"residuals against the χ²(3) density the noise model claims; {n_out} of {g['fixes']} fixes are "
              f"outliers (χ² > {OUTLIER_CHI2:g}, p = 0.001; the robust kernel down-weights them)"),
         ]),
-    ] + aiding_report(out, sol, data, st, start, f, res) + [
+    ] + aiding_report(out, sol, data, st, start, f, res, figures) + [
         ReportSection("Parameters", parameters_html(f, list(ctx.dataset.notes))),
     ]
 
 
-def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict) -> list[ReportSection]:
+def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict,
+                  figures: dict[str, Figure] | None = None) -> list[ReportSection]:
     """The aiding sensors' sections, each only where its sensor is in the log (none without)."""
     aid = _aiding(sol)
     if aid is None or all(getattr(aid, n) is None for n in ("baro", "range", "laser", "mag")):
@@ -762,11 +735,11 @@ def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict) -> li
     sections: list[ReportSection] = []
     series = height_series(sol, st)
     if series:
-        plot_heights(out / "flight_heights.png", st, series, start)
+        _save(figure_heights(st, series, start), out, figures)
         names = ", ".join(SENSOR_NAMES[s["name"]] for s in series)
         streams = "; ".join(f"{SENSOR_NAMES[s['name']]} <code>{html.escape(str(s['stream']))}</code>" for s in series)
         sections.append(ReportSection("Height sensors", f"<p>Streams: {streams}.</p>", [(
-            "flight_heights.png",
+            "flight_heights.svg",
             f"Each height sensor ({names}) against the height it measures, on the state clock (its time offset "
             "removed): the barometer's height with its estimated bias removed against the estimated height −p_z "
             "with its ±1σ band; a range sensor's height above the ground (its distance along the ray, corrected "
@@ -781,32 +754,33 @@ def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict) -> li
                 if p is not None and len(p[0]):
                     points[group] = p
         if points:
-            plot_agreement(out / "flight_height_agreement.png", points, f["height_agreement"])
+            _save(figure_agreement(points, f["height_agreement"]), out, figures)
             sections[-1].images.append((
-                "flight_height_agreement.png",
+                "flight_height_agreement.svg",
                 "The barometer's height (its bias removed) against each range sensor's height above the ground at "
                 "the range sensor's samples, with the line fitted through them (flight.height_agreement); over flat "
                 "ground the slope is 1 when the barometer's scale is right"))
     gps_offset = float(f["gps"]["time_offset_s"])
     mag_units = (f.get("mag") or {}).get("units", "gauss")
     if any(k in st.extra for k in ("baro_bias", "bmx", "ground_z")):
-        panels = plot_aiding_biases(out / "flight_aiding_biases.png", sol, st, start,
-                                    baro_minus_gps(sol, data, st, res_gps, gps_offset), mag_units)
+        fig, panels = figure_aiding_biases(sol, st, start, baro_minus_gps(sol, data, st, res_gps, gps_offset),
+                                           mag_units)
+        _save(fig, out, figures)
         what = {"baro": "the barometer's bias (barometer height = −p_z + bias) beside the barometer − GPS height "
                         "at each GPS fix, the bias as the GPS alone sees it with the GPS's own vertical error",
                 "mag": "the magnetometer's in-flight hard iron (magnetometer frame)",
                 "ground": "the ground plane's NED z under the vehicle (down on the page is down)"}
         sections.append(ReportSection("Aiding sensor biases", "", [(
-            "flight_aiding_biases.png",
+            "flight_aiding_biases.svg",
             "Over the flight with their ±1σ bands: " + "; ".join(what[p] for p in panels))]))
     if aid.mag is not None:
         res = flight_results.batch_residuals(sol, "mag", 3)
         if res:
             units = f["mag"]["units"]
-            plot_mag_residuals(out / "flight_mag_residuals.png", st, res, _sensor_offset(sol, "mag"), units)
+            _save(figure_mag_residuals(st, res, _sensor_offset(sol, "mag"), units), out, figures)
             m = f["mag"]
             sections.append(ReportSection("Magnetometer", "", [(
-                "flight_mag_residuals.png",
+                "flight_mag_residuals.svg",
                 f"In-flight magnetometer residuals (predicted field − reading, magnetometer frame) per axis against "
                 f"the ±1σ of the noise model ({m['sigma']:.2g} {units}), and the histogram of the whitened "
                 f"residuals against the N(0, 1) density the noise model claims; {m['outliers']} of {m['samples']} "
@@ -824,4 +798,6 @@ def write(ctx: Context) -> None:
 
 
 __all__ = ["write", "sections", "parameter_rows", "aiding_rows", "information_html", "chi2_pdf",
-           "normal_pdf", "reference_track"]
+           "normal_pdf", "reference_track", "figure_track", "figure_altitude", "figure_biases",
+           "figure_gps_residuals", "figure_heights", "figure_agreement", "figure_aiding_biases",
+           "figure_mag_residuals"]
