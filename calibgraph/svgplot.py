@@ -6,7 +6,8 @@ fixed pixel boxes (no layout pass); each :class:`Axes` holds series (lines, dots
 spans, bands between two lines, reference lines, text, legend notes), two :class:`Scale` s (linear
 or log, optionally whole-number ticks, optionally inverted,
 optionally shared with other axes so that before and after are drawn on one scale), labels with
-units, a title and a legend beside the axes, off the data. ``Figure.svg()`` is a standalone SVG
+units, a title and a legend beside the axes, off the data (``frame=False`` leaves out frame, grid and
+ticks, for a drawing of its own such as a skyplot's rings). ``Figure.svg()`` is a standalone SVG
 document that is also valid inline in HTML; ``Figure.save`` writes it to a ``.svg`` file.
 
 The figure keeps every sample it is given (tests read them back), and cuts them to what the
@@ -294,6 +295,8 @@ class Axes:
         self.legend_title = ""  # above the legend's entries
         self.equal = False  # one data unit the same number of pixels on both axes (limits widened)
         self.show_xticks = True  # tick labels (off on axes above another that shares x)
+        self.xticks_vertical = False  # x tick labels turned to read upwards (many long category names)
+        self.frame = True  # frame, grid, ticks and tick labels (off: a drawing of its own, e.g. polar rings)
         self.right: Axes | None = None  # a twin, drawn over this box with its y scale on the right
         self.is_twin = False
 
@@ -328,7 +331,8 @@ class Axes:
 
     def dots(self, x, y, color: str | Sequence[str] = TEXT, size: float = 3.0, label: str = "",
              alpha: float = 1.0, marker: str = "o") -> Series:
-        """Markers of ``size`` px at (x, y): circles, squares ("s") or plus signs ("+"); ``color``
+        """Markers of ``size`` px at (x, y): circles, squares ("s"), plus signs ("+"), crosses
+        ("x"), outlines ("o-open", "s-open") or stars ("*"); ``color``
         may give one colour per dot. Dense clouds keep one dot per dot-sized cell."""
         x, y = np.asarray(x, float), np.asarray(y, float)
         return self._add(Series("dots", x, y, color, label, size, marker, alpha), x, y)
@@ -443,7 +447,7 @@ class Axes:
         left, top, w, h = self.box
         fx, fy = self._mappers()
         out = [f"<clipPath id='{clip_id}'><rect x='{left:.1f}' y='{top:.1f}' width='{w:.1f}' height='{h:.1f}'/></clipPath>"]
-        if not self.is_twin:
+        if not self.is_twin and self.frame:
             out.append(self._grid(fx, fy))
         out.append(f"<g clip-path='url(#{clip_id})'>")
         out += [_draw(s, self, fx, fy) for s in self.series if s.kind not in ("text", "note")]
@@ -474,14 +478,20 @@ class Axes:
             out.append(_text(left + w + 22 + width, top + h / 2, self.ylabel, anchor="middle", rotate=True,
                              color=self.ylabel_color, baseline="hanging"))
             return f"<path d='{' '.join(marks)}' stroke='#444' fill='none'/>" + "".join(out)
+        if not self.frame:  # only the axis labels and the title
+            return self._labels_only()
         out.append(f"<rect x='{left:.1f}' y='{top:.1f}' width='{w:.1f}' height='{h:.1f}' fill='none' stroke='#444'/>")
         ticks = self.x.tick_values(*self.xlim, count=self._ticks_x())
-        for p, text in zip(fx(ticks).tolist(), self.x.labels(ticks)):
+        xlabels = self.x.labels(ticks)
+        for p, text in zip(fx(ticks).tolist(), xlabels):
             marks.append(f"M{p:.1f} {top + h:.1f}v5")
-            if self.show_xticks:
+            if self.show_xticks and self.xticks_vertical:  # reading upwards, ending below the tick
+                out.append(_text(p, top + h + 8, text, size=size, anchor="end", rotate=True, baseline="central"))
+            elif self.show_xticks:
                 out.append(_text(p, top + h + 8, text, size=size, baseline="hanging"))
         if self.xlabel:
-            out.append(_text(left + w / 2, top + h + 26, self.xlabel, baseline="hanging"))
+            below = 26 if not self.xticks_vertical else 18 + max((text_width(t, size) for t in xlabels), default=0)
+            out.append(_text(left + w / 2, top + h + below, self.xlabel, baseline="hanging"))
         ticks = self.y.tick_values(*self.ylim, count=self._ticks_y())
         labels = self.y.labels(ticks)
         for p, text in zip(fy(ticks).tolist(), labels):
@@ -496,6 +506,20 @@ class Axes:
             size = _fit(self.title, w + 100, self.title_size)
             out.append(_text(left + w / 2, top - 8, self.title, size=size))
         return f"<path d='{' '.join(marks)}' stroke='#444' fill='none'/>" + "".join(out)
+
+    def _labels_only(self) -> str:
+        """Axis labels and title of an axes without a frame (``frame=False``): no ticks to clear."""
+        left, top, w, h = self.box
+        out = []
+        if self.xlabel:
+            out.append(_text(left + w / 2, top + h + 10, self.xlabel, baseline="hanging"))
+        if self.ylabel:
+            lines = self.ylabel.count("\n") + 1
+            out.append(_text(left - 10 - 1.15 * FONT * lines, top + h / 2, self.ylabel, rotate=True,
+                             color=self.ylabel_color, baseline="hanging"))
+        if self.title:
+            out.append(_text(left + w / 2, top - 8, self.title, size=_fit(self.title, w + 100, self.title_size)))
+        return "".join(out)
 
     def _legend(self) -> str:
         x, y, _, _ = self.legend_box()
@@ -549,6 +573,13 @@ def _markers(px: np.ndarray, py: np.ndarray, size: float, marker: str, color: st
                     for a, b in zip(xs, ys))
         return (f"<path d='{d}' stroke='{color}' stroke-width='{max(1.0, size / 4):.2g}' stroke-opacity='{alpha:g}' "
                 f"fill='none'/>")
+    if marker == "*":  # five-pointed stars, filled
+        angles = np.pi / 2 + np.arange(10) * np.pi / 5
+        radii = np.where(np.arange(10) % 2 == 0, size / 2, size / 5)
+        sx, sy = radii * np.cos(angles), -radii * np.sin(angles)
+        d = "".join("M" + " ".join(f"{a + u:.1f},{b + v:.1f}" for u, v in zip(sx.tolist(), sy.tolist())) + "Z"
+                    for a, b in zip(xs, ys))
+        return f"<path d='{d}' fill='{color}' fill-opacity='{alpha:g}'/>"
     if marker in ("o-open", "s-open"):  # outlines, 1.5 px wide
         r = size / 2 - 0.75
         if marker == "s-open":

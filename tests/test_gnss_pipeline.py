@@ -5,7 +5,11 @@ the u-blox F9 log on its own, and the inputs it must refuse."""
 from __future__ import annotations
 
 import logging
+import re
 import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +26,19 @@ OBS, NAV = GEONET / "07590920.05o", GEONET / "07590920.05n"
 HEADER = np.array([-3976219.5082, 3382372.5671, 3652512.9849])  # APPROX POSITION XYZ, RTKLIB's truth for it
 PIXEL = DATA / "gnss" / "android_pixel4_2021"
 UBLOX = DATA / "gnss" / "ublox_f9p_pygnssutils" / "pygpsdata_testobsnavdata.ubx"
+SVG_NS = "{http://www.w3.org/2000/svg}"
+# the report's figures and text each must show: axis labels with their units, legend entries, titles
+FIGURE_TEXT = {
+    "skyplot.svg": ("spokes: azimuth [deg], clockwise from north", "rings: elevation [deg]", "GPS (11 satellites)",
+                    "elevation mask 15°", "N 0°", "E 90°", "30°", "G07", "Satellites seen (elevation, azimuth)"),
+    "satellites_dop.svg": ("satellites used [count]", "DOP [1]", "time from the first epoch [min]", "PDOP", "HDOP",
+                           "VDOP", "Satellites used per epoch and dilution of precision"),
+    "residuals.svg": ("residual (measured − model) [m]", "time from the first epoch [min]", "residual [m]",
+                      "satellite [system, PRN]", "G07", "G28", "excluded (0)", "Pseudorange residuals"),
+    "scatter_en.svg": ("east [m]", "north [m]", "snapshot epochs (115)", "mean", "reference",
+                       "Positions, east-north from the reference"),
+}
+UNIT = re.compile(r"\[[^\]]+\]")  # a unit in the label: "north [m]"
 
 
 def rtklib_positions() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -55,6 +72,17 @@ def smoothed(tmp_path_factory):
     out = tmp_path_factory.mktemp("geonet") / "smoothed"
     return run("gnss", [InputSpec(OBS), InputSpec(NAV)], out,
                ["gnss.mode=smoothed", "gnss.reference_position=header", "report.plots=false"]), out
+
+
+def svg_texts(path: Path) -> tuple[tuple[int, int], str]:
+    """Width and height of an SVG file, after checking it parses as XML with an <svg> root, and
+    all its text (each <text>'s lines joined by newlines, one <text> a line)."""
+    root = ET.fromstring(path.read_text(encoding="utf-8"))
+    assert root.tag == f"{SVG_NS}svg", (path.name, root.tag)
+    width, height = int(root.get("width")), int(root.get("height"))
+    assert width > 0 and height > 0, (path.name, width, height)
+    texts = ["\n".join(span.text or "" for span in text.iter(f"{SVG_NS}tspan")) for text in root.iter(f"{SVG_NS}text")]
+    return (width, height), "\n".join(texts)
 
 
 def read_positions(out: Path) -> tuple[list[str], np.ndarray]:
@@ -115,10 +143,134 @@ def test_files_and_report(snapshot, smoothed):
     for key in ("mean_ecef", "mean_llh", "sigma_enu_m", "epochs", "residual_rms_m", "excluded", "constellations"):
         assert key in g
     assert g["constellations"]["G"]["satellites"] == 7 and g["epochs"] == 120
-    for png in ("skyplot.png", "satellites_dop.png", "residuals.png", "scatter_en.png"):
-        assert (out / png).stat().st_size > 10_000
-    assert "skyplot.png" in (out / "report.html").read_text()
-    assert not list(smoothed[1].glob("*.png"))  # report.plots: false
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert page.count("<svg ") == len(FIGURE_TEXT) and "<img" not in page and not list(out.glob("*.png"))
+    assert {p.name for p in out.glob("*.svg")} == set(FIGURE_TEXT)
+    for name, labels in FIGURE_TEXT.items():
+        path = out / name
+        assert 2_000 < path.stat().st_size < 500_000, (name, path.stat().st_size)
+        (width, height), text = svg_texts(path)
+        assert 600 <= width <= 2000 and 300 <= height <= 1500, (name, width, height)
+        assert path.read_text(encoding="utf-8") in page, name  # inline: the file's markup itself
+        for label in labels:
+            assert label in text, (name, label)
+    assert not list(smoothed[1].glob("*.svg")) and not list(smoothed[1].glob("*.png"))  # report.plots: false
+    assert not (smoothed[1] / "report.html").exists()
+
+
+def _overlaps(a, b) -> bool:
+    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
+
+
+def check_figure(name: str, fig) -> None:
+    """Units on every axis label drawn (a frameless skyplot's in its one label; an x axis without
+    tick labels, above another on the same time scale, has none); each legend right of its axes,
+    clear of every axes and every other legend, inside the figure; no line drawn with more points
+    than two per pixel column."""
+    legends = []
+    for ax in fig.axes:
+        if ax.frame:
+            assert UNIT.search(ax.ylabel), (name, ax.title, ax.ylabel)
+        if ax.show_xticks:
+            assert UNIT.search(ax.xlabel), (name, ax.title, ax.xlabel)
+        else:
+            assert not ax.xlabel and ax.x.shared, (name, ax.xlabel)
+        if ax.legend:
+            box = ax.legend_box()
+            assert ax.legend_entries() and box[0] >= ax.box[0] + ax.box[2], (name, box)
+            assert box[0] + box[2] <= fig.width and box[1] + box[3] <= fig.height, (name, box, fig.width)
+            assert not any(_overlaps(box, other.box) for other in fig.axes), (name, box)
+            legends.append(box)
+    assert legends, name
+    for i, a in enumerate(legends):
+        for b in legends[i + 1:]:
+            assert not _overlaps(a, b), (name, a, b)
+    for d in re.findall(r"<path d='(M[^']*)' stroke='#[0-9a-f]+' stroke-width", fig.svg()):
+        assert d.count(",") <= 2 * fig.width + 50, (name, d.count(","))
+
+
+def test_report_figures_have_units_legends_beside_and_the_data(snapshot):
+    from calibgraph.pipelines.stages import gnss_results
+
+    ctx, _ = snapshot
+    figures: dict = {}
+    gnss_results.report(ctx, figures)  # writes into ctx.out again: the same files
+    assert set(figures) == set(FIGURE_TEXT)
+    for name, fig in figures.items():
+        check_figure(name, fig)
+    snap = ctx.results["gnss_solution"].snapshot
+    rows = snap.rows
+
+    (sky,) = figures["skyplot.svg"].axes
+    (x0, x1), (y0, y1) = sky.limits()
+    assert sky.equal and not sky.frame and np.isclose((x1 - x0) / sky.box[2], (y1 - y0) / sky.box[3])
+    gps = next(s for s in sky.series if s.label.startswith("GPS ("))
+    ok = np.isfinite(rows.az)
+    assert len(gps.x) == ok.sum() and gps.label == f"GPS ({len(set(rows.sat_names[ok]))} satellites)"
+    zenith = 90 - np.rad2deg(rows.el[ok])
+    assert np.allclose(np.hypot(gps.x, gps.y), zenith)  # the radius is the zenith distance
+    assert np.allclose(np.arctan2(gps.x, gps.y) % (2 * np.pi), rows.az[ok] % (2 * np.pi))  # north up, east right
+    assert max(np.hypot(gps.x, gps.y)) < x1 and -x1 == x0
+    texts = [s.text for s in sky.series if s.kind == "text"]
+    assert {"0°", "30°", "60°", "90°", "N 0°", "E 90°", "S 180°", "W 270°"} <= set(texts)
+    assert set(rows.sat_names[ok]) <= set(texts)  # each satellite named
+    mask = next(s for s in sky.series if s.label.startswith("elevation mask"))
+    assert np.allclose(np.hypot(mask.x, mask.y), 90 - ctx.results["gnss_solution"].options.elevation_mask_deg)
+
+    sats, dop = figures["satellites_dop.svg"].axes
+    assert sats.y.integer and sats.xlim == dop.xlim and not sats.show_xticks
+    step = next(s for s in sats.series if s.label == "satellites used")
+    assert set(step.y.tolist()) == set(snap.n_sats.tolist()) and len(step.x) == 2 * len(snap.times)
+    labels = sats.y.labels(sats.y.tick_values(*sats.ylim))
+    assert all(t.lstrip("−").isdigit() for t in labels), labels  # whole numbers
+    assert [s.label for s in dop.series] == ["PDOP", "HDOP", "VDOP"]
+    assert np.array_equal(dop.series[0].y, snap.dop[:, 1], equal_nan=True)
+
+    over_time, boxes = figures["residuals.svg"].axes
+    used = np.isfinite(rows.residual)
+    dots = [s for s in over_time.series if s.kind == "dots" and not s.label.startswith("excluded")]
+    assert sum(len(s.x) for s in dots) == used.sum() and over_time.ylim == boxes.ylim
+    assert [v for v, _ in boxes.x.ticks_at] == list(range(len(dots)))
+    g07 = rows.residual[used & (rows.sat_names == "G07")]
+    box = next(s for s in boxes.series if s.color == dots[0].color and len(s.x) == 5)
+    assert np.allclose(sorted(set(box.y.tolist())), np.percentile(g07, [25, 75]))  # the quartiles
+
+    (en,) = figures["scatter_en.svg"].axes
+    assert en.equal and [s.label for s in en.series] == ["snapshot epochs (115)", "mean", "reference"]
+    assert len(en.series[0].x) == snap.ok.sum()
+    x_lo, x_hi = en.xlim
+    assert x_lo <= np.min(en.series[0].x) and np.max(en.series[0].x) <= x_hi
+
+
+def test_residual_figure_with_many_satellites_keeps_its_legend_and_labels_clear():
+    """A multi-constellation log: 32 satellites in the legend (the figure grows for them), their
+    names turned under the boxes, a square marker once the ten colours are used up."""
+    from types import SimpleNamespace
+
+    from calibgraph.pipelines.stages import gnss_results
+
+    sats = [f"{s}{k:02d}" for s in "GEC" for k in range(1, 12)][:32]
+    names = np.repeat(np.array(sats), 40)
+    rng = np.random.default_rng(1)
+    rows = SimpleNamespace(sat_names=names, times=np.arange(40) * 30.0, epoch=np.tile(np.arange(40), len(sats)),
+                           excluded=np.zeros(len(names), bool), residual=rng.normal(0, 0.5, len(names)))
+    fig = gnss_results.figure_residuals(rows, rows.residual)
+    check_figure("residuals.svg", fig)
+    over_time, boxes = fig.axes
+    assert len(over_time.legend_entries()) == 33 and boxes.xticks_vertical
+    assert {s.style for s in over_time.series if s.label in sats} == {"o", "s"}
+    assert "rotate(-90" in fig.svg()
+
+
+def test_the_gnss_pipeline_does_not_import_matplotlib(tmp_path):
+    out = tmp_path / "out"
+    code = ("import sys; from pathlib import Path; from calibgraph.runner import InputSpec, run; "
+            f"run('gnss', [InputSpec(Path({str(OBS)!r})), InputSpec(Path({str(NAV)!r}))], Path({str(out)!r}), "
+            "['gnss.reference_position=header']); print('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "False", done.stdout[-500:]
+    assert (out / "skyplot.svg").is_file()  # the report was drawn
 
 
 def test_android_raw_log_with_broadcast_orbits(tmp_path):

@@ -1,21 +1,39 @@
 """The GNSS pipeline's files: ``positions.csv``, the ``gnss:`` section of ``calibration.yaml``, and
-the report (skyplot, satellites and DOP over time, residuals per satellite, east-north scatter)."""
+the report (skyplot, satellites and DOP over time, residuals per satellite, east-north scatter).
+
+The report's plots are SVGs drawn by :mod:`calibgraph.svgplot`, as the IMU and flight reports'
+are: each is built by a ``figure_*`` function that returns the :class:`~calibgraph.svgplot.Figure`
+(its axes' labels, limits and series can be read before it is written), written as ``NAME.svg``
+beside ``report.html``, which shows it inline. SVG drawing needs no plotting library: importing
+matplotlib and ``savefig`` took four fifths of a run on the bundled GEONET hour. The skyplot is
+drawn on equal-aspect axes without a frame: north up, east right, the zenith at the centre, the
+zenith distance (90° − elevation) as the radius, elevation rings and azimuth spokes labelled."""
 
 from __future__ import annotations
 
 import html
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 
+from calibgraph import svgplot
 from calibgraph.gnss import corrections
+from calibgraph.gnss.observations import SYSTEM_NAMES
 from calibgraph.pipelines.base import Context, ReportSection
-from calibgraph.pipelines.stages.report import plt, write_html
+from calibgraph.pipelines.stages.report import write_html
 from calibgraph.pipelines.stages.results import vec, write_calibration
 from calibgraph.pipelines.stages.gnss_solution import gps_date
+from calibgraph.svgplot import Figure
 
 POSITIONS_HEADER = "t_gps,x,y,z,lat_deg,lon_deg,h_m,clock_m,n_sats,pdop,sigma_e,sigma_n,sigma_u"
 SYSTEM_COLORS = {"G": "#1f77b4", "E": "#2ca02c", "C": "#d62728", "R": "#9467bd", "J": "#ff7f0e"}
+# one colour a satellite (matplotlib's default cycle, which the PNGs had); past ten, squares
+SAT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
+              "#17becf")
+DOP_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c")  # PDOP, HDOP, VDOP
+SNAPSHOT, SMOOTHED, MEAN, REFERENCE = "#7f7f7f", "#1f77b4", "#d62728", "#2ca02c"
+MINUTES = "time from the first epoch [min]"
 
 
 def _track(ctx: Context):
@@ -147,73 +165,128 @@ def write(ctx: Context, model_text: str, frames: str) -> None:
 
 # ---- report -------------------------------------------------------------------------------------
 
-def _skyplot(path, rows, mask_deg: float) -> None:
-    fig = plt.figure(figsize=(6.5, 6.5))
-    ax = fig.add_subplot(projection="polar")
-    ax.set_theta_zero_location("N")
-    ax.set_theta_direction(-1)
+def figure_skyplot(rows, mask_deg: float) -> Figure:
+    """Each satellite's track over the sky (the rows with an azimuth), coloured by system and
+    named at its last point, and the elevation mask: on equal-aspect axes, north up, east right,
+    the zenith at the centre and the radius the zenith distance (90° − elevation, degrees)."""
+    fig = Figure(820, 680, "skyplot")
+    ax = fig.add_axes(50, 45, 560, 560)
+    ax.frame, ax.equal = False, True
+    ax.x.fixed = ax.y.fixed = (-100.0, 100.0)
+    label_at = np.deg2rad(22.5)  # the rings' labels: between the north and north-east spokes
+    ring = np.linspace(0, 2 * np.pi, 361)
+    for el in (0, 30, 60):  # the horizon (0°) solid, the others light
+        ax.line((90 - el) * np.sin(ring), (90 - el) * np.cos(ring), color="#444" if el == 0 else "#c8c8c8",
+                width=1.0 if el == 0 else 0.8)
+    for el in (0, 30, 60, 90):
+        ax.text((90 - el) * np.sin(label_at), (90 - el) * np.cos(label_at), f"{el}°", color="#666", size=10,
+                anchor="start", dx=3, dy=3)
+    for az in range(0, 360, 45):  # spokes from the zenith to the horizon, named outside it
+        a = np.deg2rad(az)
+        ax.line([0.0, 90 * np.sin(a)], [0.0, 90 * np.cos(a)], color="#c8c8c8", width=0.8)
+        name = {0: "N 0°", 90: "E 90°", 180: "S 180°", 270: "W 270°"}.get(az, f"{az}°")
+        anchor = "middle" if az in (0, 180) else ("start" if az < 180 else "end")
+        ax.text(96 * np.sin(a), 96 * np.cos(a), name, color=svgplot.TEXT, size=11, anchor=anchor, dy=-4)
+    ok = np.isfinite(rows.az) & np.isfinite(rows.el)
     names = rows.sat_names
-    ok = np.isfinite(rows.az)
+    zenith = 90 - np.rad2deg(rows.el)
+    x, y = zenith * np.sin(rows.az), zenith * np.cos(rows.az)
+    first = np.array([str(n)[:1] for n in names])
+    for system in sorted(set(first[ok])):  # one series a system: its legend entry
+        m = ok & (first == system)
+        count = len(set(names[m]))
+        ax.dots(x[m], y[m], color=SYSTEM_COLORS.get(system, "#000"), size=2.5,
+                label=f"{SYSTEM_NAMES.get(system, system)} ({count} satellite{'s' if count != 1 else ''})")
     for sat in sorted(set(names[ok])):
-        m = ok & (names == sat)
-        ax.plot(rows.az[m], 90 - np.rad2deg(rows.el[m]), ".", ms=2, color=SYSTEM_COLORS.get(sat[0], "k"))
-        ax.annotate(sat, (rows.az[m][-1], 90 - np.rad2deg(rows.el[m][-1])), fontsize=7)
-    ring = np.linspace(0, 2 * np.pi, 181)
-    ax.plot(ring, np.full_like(ring, 90 - mask_deg), "--", color="0.5", lw=0.8, label=f"elevation mask {mask_deg:g}°")
-    ax.legend(loc="lower left", fontsize=7)
-    ax.set_rlim(0, 90)
-    ax.set_yticks([0, 30, 60, 90])
-    ax.set_yticklabels(["90°", "60°", "30°", "0°"])
-    ax.set_title("Satellites seen (elevation, azimuth); colour by system")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        last = np.flatnonzero(ok & (names == sat))[-1]
+        ax.text(float(x[last]), float(y[last]), str(sat), size=9, anchor="start", dx=3, dy=2)
+    ax.line((90 - mask_deg) * np.sin(ring), (90 - mask_deg) * np.cos(ring), color="#808080", width=1.0, style="--",
+            label=f"elevation mask {mask_deg:g}°")
+    ax.xlabel = "spokes: azimuth [deg], clockwise from north\nrings: elevation [deg], 90° at the zenith (centre)"
+    ax.title = "Satellites seen (elevation, azimuth); colour by system"
+    ax.legend = True
+    return fig
 
 
-def _sats_dop(path, snap) -> None:
+def _steps(t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A step line through (t, v) that changes value half-way between samples (matplotlib's
+    ``step(where="mid")``)."""
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    if len(t) < 2:
+        return t, v
+    mid = (t[1:] + t[:-1]) / 2
+    return np.r_[t[0], np.repeat(mid, 2), t[-1]], np.repeat(v, 2)
+
+
+def figure_satellites_dop(snap) -> Figure:
+    """Satellites used per epoch (whole numbers) and the PDOP, HDOP and VDOP, on one time scale."""
     t = (snap.times - snap.times[0]) / 60
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(11, 5), sharex=True)
-    from matplotlib.ticker import MaxNLocator
-
-    a1.step(t, snap.n_sats, where="mid", color="k")
-    a1.yaxis.set_major_locator(MaxNLocator(integer=True))
-    a1.set_ylabel("satellites used")
-    a1.set_title("Satellites used per epoch and dilution of precision")
-    for j, name in ((1, "PDOP"), (2, "HDOP"), (3, "VDOP")):
-        a2.plot(t, snap.dop[:, j], lw=1, label=name)
-    a2.set_ylabel("DOP")
-    a2.set_xlabel("minutes from the first epoch")
-    a2.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig = Figure(1100, 520, "satellites_dop")
+    (a1,), (a2,) = fig.grid(2, 1, right=150, hspace=16, sharex=True)
+    a1.line(*_steps(t, snap.n_sats), color="#000", width=1.5, label="satellites used")
+    a1.y.integer = True
+    a1.ylabel = "satellites used [count]"
+    a1.title = "Satellites used per epoch and dilution of precision"
+    a1.legend = True
+    for j, name, color in ((1, "PDOP", DOP_COLORS[0]), (2, "HDOP", DOP_COLORS[1]), (3, "VDOP", DOP_COLORS[2])):
+        a2.line(t, snap.dop[:, j], color=color, width=1.2, label=name)
+    a2.ylabel = "DOP [1]"
+    a2.xlabel = MINUTES
+    a2.legend = True
+    return fig
 
 
-def _residuals(path, rows, residual) -> None:
+def _box(values: np.ndarray) -> tuple[float, float, float, float, float]:
+    """matplotlib's boxplot of ``values`` (no fliers): the whiskers' ends (the furthest values
+    within 1.5 interquartile ranges of the box), the quartiles and the median."""
+    q1, med, q3 = np.percentile(values, [25, 50, 75])
+    iqr = q3 - q1
+    inside = values[(values >= q1 - 1.5 * iqr) & (values <= q3 + 1.5 * iqr)]
+    return float(inside.min()), float(q1), float(med), float(q3), float(inside.max())
+
+
+def figure_residuals(rows, residual: np.ndarray) -> Figure:
+    """Each used measurement's residual over time, one colour a satellite (named in the legend and
+    under its box), the excluded ones crossed at their residual (at 0 where it is not finite);
+    beside it each satellite's box plot, on the same residual scale."""
     names = rows.sat_names
     t = (rows.times[rows.epoch] - rows.times[0]) / 60
     ok = np.isfinite(residual)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={"width_ratios": [3, 2]})
     sats = sorted(set(names[ok]))
-    for sat in sats:
+    entries = len(sats) + 1
+    fig = Figure(1200, max(480, int(130 + 19 * entries)), "residuals")
+    legend = 30 + max((svgplot.text_width(s, svgplot.FONT - 1) for s in sats + ["excluded (00)"]), default=0)
+    (a1, a2), = fig.grid(1, 2, left=95, right=25, top=45, bottom=75, wspace=legend + 80, width_ratios=[3, 2],
+                         sharey=True)
+    styles = [(SAT_COLORS[k % len(SAT_COLORS)], "o" if k < len(SAT_COLORS) else "s") for k in range(len(sats))]
+    for sat, (color, marker) in zip(sats, styles):
         m = ok & (names == sat)
-        a1.plot(t[m], residual[m], ".", ms=2, label=sat)
-    a1.plot(t[rows.excluded], np.nan_to_num(rows.residual[rows.excluded]), "x", color="k", label="excluded")
-    a1.set_xlabel("minutes from the first epoch")
-    a1.set_ylabel("residual (measured − model) [m]")
-    a1.set_title("Pseudorange residuals")
-    a1.legend(fontsize=6, ncol=4)
-    data = [residual[ok & (names == s)] for s in sats]
-    a2.boxplot(data, showfliers=False)
-    a2.set_xticks(range(1, len(sats) + 1), sats)
-    a2.tick_params(axis="x", labelrotation=90, labelsize=7)
-    a2.set_title("per satellite")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        a1.dots(t[m], residual[m], color=color, size=3.0, marker=marker, label=sat)
+    ex = rows.excluded
+    a1.dots(t[ex], np.nan_to_num(rows.residual[ex]), color="#000", size=7, marker="x",
+            label=f"excluded ({int(ex.sum())})")
+    a1.xlabel = MINUTES
+    a1.ylabel = "residual (measured − model) [m]"
+    a1.title = "Pseudorange residuals"
+    a1.legend = True
+    for k, (sat, (color, _)) in enumerate(zip(sats, styles)):
+        lo, q1, med, q3, hi = _box(residual[ok & (names == sat)])
+        a2.line([k - 0.3, k + 0.3, k + 0.3, k - 0.3, k - 0.3], [q1, q1, q3, q3, q1], color=color, width=1.3)
+        a2.line([k - 0.3, k + 0.3], [med, med], color=color, width=2.5)
+        a2.line([k, k, np.nan, k, k], [q1, lo, np.nan, q3, hi], color=color, width=1.0)
+        a2.line([k - 0.15, k + 0.15, np.nan, k - 0.15, k + 0.15], [lo, lo, np.nan, hi, hi], color=color, width=1.0)
+    a2.x.fixed = (-0.7, len(sats) - 0.3)
+    a2.x.ticks_at = [(float(k), str(s)) for k, s in enumerate(sats)]
+    a2.xticks_vertical = len(sats) * svgplot.text_width("G00", svgplot.FONT - 1) > 0.8 * a2.box[2]
+    a2.xlabel = "satellite [system, PRN]"
+    a2.ylabel = "residual [m]"
+    a2.title = "per satellite: median, quartiles (box), furthest within 1.5 IQR (whiskers)"
+    return fig
 
 
-def _scatter(path, ctx: Context, gnss: dict) -> None:
+def figure_scatter(ctx: Context, gnss: dict) -> Figure:
+    """The snapshot positions (and the smoothed track or position) in east-north metres from the
+    reference position where there is one, else from the mean; to scale."""
     sol = ctx.results["gnss_solution"]
     snap, sm = sol.snapshot, sol.smoothed
     mean = np.asarray(gnss["mean_ecef"])
@@ -222,36 +295,45 @@ def _scatter(path, ctx: Context, gnss: dict) -> None:
     llh = corrections.ecef_to_llh(centre)[0]
     rot = corrections.enu_rotation(llh[:1], llh[1:2])[0]
     e = (snap.position[snap.ok] - centre) @ rot.T
-    fig, ax = plt.subplots(figsize=(6.5, 6.5))
-    ax.plot(e[:, 0], e[:, 1], ".", ms=3, color="0.5", label=f"snapshot epochs ({len(e)})")
+    fig = Figure(820, 680, "scatter_en")
+    ((ax,),) = fig.grid(left=80, right=210, top=45, bottom=60)
+    ax.dots(e[:, 0], e[:, 1], color=SNAPSHOT, size=3.5, label=f"snapshot epochs ({len(e)})")
     if sm is not None:
         s = (sm.position - centre) @ rot.T
-        ax.plot(s[:, 0], s[:, 1], "-" if ctx.config.gnss.motion == "kinematic" else "o", color="#1f77b4",
-                label="smoothed")
+        if ctx.config.gnss.motion == "kinematic":
+            ax.line(s[:, 0], s[:, 1], color=SMOOTHED, width=1.5, path=True, label="smoothed")
+        else:
+            ax.dots(s[:, 0], s[:, 1], color=SMOOTHED, size=8, label="smoothed")
     m = (mean - centre) @ rot.T
-    ax.plot(m[0], m[1], "+", ms=14, mew=2, color="#d62728", label="mean")
+    ax.dots([m[0]], [m[1]], color=MEAN, size=16, marker="+", label="mean")
     if ref is not None:
-        ax.plot(0, 0, "*", ms=14, color="#2ca02c", label="reference")
-    ax.set_aspect("equal", "datalim")
-    ax.set_xlabel("east [m]")
-    ax.set_ylabel("north [m]")
-    ax.set_title("Positions, east-north" + (" from the reference" if ref is not None else " from the mean"))
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        ax.dots([0.0], [0.0], color=REFERENCE, size=16, marker="*", label="reference")
+    ax.equal = True
+    ax.xlabel, ax.ylabel = "east [m]", "north [m]"
+    ax.title = "Positions, east-north" + (" from the reference" if ref is not None else " from the mean")
+    ax.legend = True
+    return fig
 
 
-def report(ctx: Context) -> None:
+def _save(fig: Figure, out: Path, figures: dict[str, Figure] | None) -> None:
+    """``NAME.svg`` (NAME the figure's), and the figure into ``figures`` under that file name."""
+    fig.save(out / f"{fig.name}.svg")
+    if figures is not None:
+        figures[f"{fig.name}.svg"] = fig
+
+
+def report(ctx: Context, figures: dict[str, Figure] | None = None) -> None:
+    """The plots (SVG) and ``report.html`` into ``ctx.out``; the figures also into ``figures`` by
+    file name, for a caller that reads them back."""
     gnss = ctx.results["gnss"]
     sol = ctx.results["gnss_solution"]
     rows = sol.snapshot.rows
     residual = sol.smoothed.residual if sol.smoothed is not None else rows.residual
-    _skyplot(ctx.out / "skyplot.png", rows, sol.options.elevation_mask_deg)
-    _sats_dop(ctx.out / "satellites_dop.png", sol.snapshot)
-    _residuals(ctx.out / "residuals.png", rows, residual)
-    _scatter(ctx.out / "scatter_en.png", ctx, gnss)
+    out = Path(ctx.out)
+    _save(figure_skyplot(rows, sol.options.elevation_mask_deg), out, figures)
+    _save(figure_satellites_dop(sol.snapshot), out, figures)
+    _save(figure_residuals(rows, residual), out, figures)
+    _save(figure_scatter(ctx, gnss), out, figures)
     table = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>" for k, v in (
         ("mode", gnss["mode"] + (f" ({gnss['motion']})" if gnss["motion"] else "")),
         ("epochs solved", f"{gnss['epochs_solved']} of {gnss['epochs']}"),
@@ -265,9 +347,9 @@ def report(ctx: Context) -> None:
         table += (f"<tr><td>error vs reference ({html.escape(ref['source'])})</td><td>3D RMS {ref['rms_3d_m']:.3f} m, "
                   f"horizontal {ref['rms_horizontal_m']:.3f} m, vertical {ref['rms_vertical_m']:.3f} m</td></tr>")
     sections = [
-        ReportSection("Solution", f"<table>{table}</table>", [("scatter_en.png", "Positions in east-north")]),
-        ReportSection("Satellites", "", [("skyplot.png", "Skyplot of the satellites used"),
-                                         ("satellites_dop.png", "Satellites and DOP over time")]),
-        ReportSection("Residuals", "", [("residuals.png", "Pseudorange residuals per satellite")]),
+        ReportSection("Solution", f"<table>{table}</table>", [("scatter_en.svg", "Positions in east-north")]),
+        ReportSection("Satellites", "", [("skyplot.svg", "Skyplot of the satellites used"),
+                                         ("satellites_dop.svg", "Satellites and DOP over time")]),
+        ReportSection("Residuals", "", [("residuals.svg", "Pseudorange residuals per satellite")]),
     ]
     write_html(ctx.out / "report.html", "calibgraph GNSS positions", ctx.results["calibration"], sections)
