@@ -225,12 +225,99 @@ def test_pipeline_converts_counts_with_the_prior_and_writes_kalibr(session, tmp_
     assert kalibr["gyroscope_noise_density"] == max(noise["gyro"]["noise_density"])
     assert kalibr["update_rate"] == pytest.approx(FS)
     assert kalibr["rostopic"] == "/imu0"
-    for name in ("report.html", "allan_accel.png", "allan_gyro.png"):
-        assert (out / name).is_file()
+    check_report(out, ctx, {"allan_accel.svg": "m/s²", "allan_gyro.svg": "rad/s"})
     rows = (out / "allan.csv").read_text().splitlines()
     assert rows[0].startswith("sensor,axis,tau_s,adev,adev_low,adev_high,edf")
     text = pipeline.summary(ctx)
     assert "noise_density_x [m/s^2/sqrt(Hz)]" in text and "Kalibr imu.yaml" in text
+
+
+SVG = "{http://www.w3.org/2000/svg}"
+LEGEND = ("axis (points: measured)", "68.3 % interval", "sum of the fitted terms", "white noise N: slope −1/2",
+          "bias instability: slope 0", "rate random walk: slope +1/2", "N at τ = 1 s, square",
+          "K at τ = 3 s, triangle")
+
+
+def svg_text(path) -> str:
+    """All the text of an SVG file (one <text> a line), after checking that it parses as XML with
+    an <svg> root of a positive, sensible size."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(path.read_text(encoding="utf-8"))
+    assert root.tag == f"{SVG}svg", (path.name, root.tag)
+    width, height = int(root.get("width")), int(root.get("height"))
+    assert 600 <= width <= 2000 and 300 <= height <= 1500, (path.name, width, height)
+    texts = root.iter(f"{SVG}text")
+    return "\n".join("\n".join(span.text or "" for span in text.iter(f"{SVG}tspan")) for text in texts)
+
+
+def check_report(out, ctx, expected: dict[str, str]) -> None:
+    """Each expected ``allan_<sensor>.svg`` (name: its y unit) written, valid, with its axis labels
+    and legend, and inline in report.html (the file's markup itself); no PNG, no <img>, no other
+    SVG. The figures, built again from the results: log-log with decade ticks labelled, units on
+    both axes, the legend right of the axes inside the figure, every point and band of every axis."""
+    from calibgraph.pipelines.stages.noise_results import figure_allan
+
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert {p.name for p in out.glob("*.svg")} == set(expected) and not list(out.glob("*.png"))
+    assert page.count("<svg ") == len(expected) and "<img" not in page
+    for name, unit in expected.items():
+        path = out / name
+        assert 2_000 < path.stat().st_size < 500_000, (name, path.stat().st_size)
+        assert path.read_text(encoding="utf-8") in page, name
+        text = svg_text(path)
+        assert f"Allan deviation [{unit}]" in text and "averaging time τ [s]" in text, (name, text)
+        for label in LEGEND:
+            assert label in text, (name, label)
+    for sensor, r in ctx.results["noise"].items():
+        assert f"allan_{sensor}.svg" in expected
+        fig = figure_allan(r, 0.683)
+        (ax,) = fig.axes
+        assert ax.x.log and ax.y.log and ax.legend
+        assert ax.xlabel.endswith("[s]") and ax.ylabel.endswith(f"[{expected[f'allan_{sensor}.svg']}]")
+        for scale, (lo, hi) in ((ax.x, ax.xlim), (ax.y, ax.ylim)):
+            ticks = scale.tick_values(lo, hi)
+            assert len(ticks) >= 2 and np.all((lo <= ticks) & (ticks <= hi))
+            assert any(np.isclose(np.log10(t), round(np.log10(t))) for t in ticks)  # a decade among them
+        assert ax.xlim[0] < r.allan.tau[0] and r.allan.tau[-1] < ax.xlim[1]  # every point inside
+        assert ax.ylim[0] < np.nanmin(r.low[r.low > 0]) and np.nanmax(r.high) < ax.ylim[1]
+        left, top, width, height = ax.legend_box()
+        assert left >= ax.box[0] + ax.box[2] and left + width <= fig.width and top + height <= fig.height
+        points = [s for s in ax.series if s.kind == "dots" and s.label in r.axes]
+        bands = [s for s in ax.series if s.kind == "band" and len(s.x)]
+        assert [s.label for s in points] == list(r.axes) and len(bands) == len(r.axes)
+        for j, (dots, band) in enumerate(zip(points, bands)):
+            np.testing.assert_array_equal(dots.x, r.allan.tau)
+            np.testing.assert_array_equal(dots.y, r.allan.adev[:, j])
+            np.testing.assert_array_equal(band.y, np.column_stack([r.low[:, j], r.high[:, j]]))
+        squares = [s for s in ax.series if s.kind == "dots" and s.style == "s-open"]
+        assert sorted(float(s.y[0]) for s in squares) == sorted(f.N for f in r.fits if f.N > 0)
+
+
+def test_log_axes_have_readable_decade_ticks():
+    from calibgraph.pipelines.stages.noise_results import log_ticks
+
+    assert [label for _, label in log_ticks(0.01 / 1.5, 250 * 1.5)] == ["0.01", "0.1", "1", "10", "100"]
+    assert [label for _, label in log_ticks(3e-6, 2e-3)] == ["10⁻⁵", "10⁻⁴", "10⁻³"]
+    narrow = log_ticks(1.7e-4, 0.04)  # two decades inside: 2 and 5 between
+    assert [v for v, _ in narrow] == pytest.approx([2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2])
+    assert [label for _, label in narrow][:3] == ["0.0002", "0.0005", "0.001"]
+    assert [label for _, label in log_ticks(2e-7, 3e-6)] == ["2×10⁻⁷", "5×10⁻⁷", "10⁻⁶", "2×10⁻⁶"]
+
+
+def test_the_noise_pipeline_does_not_import_matplotlib(session, tmp_path):
+    import subprocess
+    import sys
+
+    path, prior, _, _ = session
+    out = tmp_path / "out"
+    code = ("import sys; from pathlib import Path; from calibgraph.runner import InputSpec, run; "
+            f"run('noise', [InputSpec(Path({str(path)!r}))], Path({str(out)!r}), priors=[{f'imu={prior}'!r}]); "
+            "print('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "False", done.stdout[-500:]
+    assert (out / "allan_gyro.svg").is_file()  # the report was drawn
 
 
 def test_pipeline_without_a_prior_stays_in_counts_and_says_so(session, tmp_path):
@@ -245,7 +332,7 @@ def test_pipeline_without_a_prior_stays_in_counts_and_says_so(session, tmp_path)
         # the same noise, in counts: density x counts per SI unit
     np.testing.assert_allclose(data["noise"]["gyro"]["noise_density"], 1e-4 * GYRO_COUNTS_PER_SI, rtol=0.03)
     assert not (out / "imu.yaml").exists()  # Kalibr takes SI
-    assert not (out / "report.html").exists() and not list(out.glob("*.png"))
+    assert not (out / "report.html").exists() and not list(out.glob("*.png")) and not list(out.glob("*.svg"))
     assert any("Kalibr takes SI" in note for note in data["notes"])
 
 

@@ -1,7 +1,13 @@
 """The noise pipeline's results: calibration.yaml's ``noise`` section, a Kalibr ``imu.yaml``,
-``allan.csv`` (every point with its interval), the log-log Allan plots and the summary table."""
+``allan.csv`` (every point with its interval), the log-log Allan plots and the summary table.
+
+Each sensor's plot is built by :func:`figure_allan`, which returns a :class:`~calibgraph.svgplot.Figure`
+(its series, scales and labels can be read back), written as ``allan_<sensor>.svg`` and shown
+inline in ``report.html``, as the IMU and flight reports do: no plotting library is imported."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -9,8 +15,9 @@ from calibgraph import allan
 from calibgraph.output import dump_yaml
 from calibgraph.pipelines.base import Context, ReportSection
 from calibgraph.pipelines.stages.noise_analysis import NAMES, SensorNoise
-from calibgraph.pipelines.stages.report import COLORS, plt
+from calibgraph.pipelines.stages.report import COLORS
 from calibgraph.pipelines.stages.results import text_table, write_calibration
+from calibgraph.svgplot import Axes, Figure
 
 KEYS = (("noise_density", "white"), ("bias_instability", "flicker"), ("random_walk", "random_walk"))
 KALIBR = {"accel": "accelerometer", "gyro": "gyroscope"}
@@ -156,43 +163,97 @@ def summary_lines(res: dict[str, SensorNoise]) -> list[str]:
     return lines
 
 
-def plot_sensor(path, r: SensorNoise) -> None:
-    tau = r.allan.tau
-    fig, ax = plt.subplots(figsize=(8.5, 6))
-    dense = np.logspace(np.log10(tau[0]), np.log10(tau[-1]), 200)
-    for j, axis in enumerate(r.axes):
-        color = COLORS[j % len(COLORS)]
-        fit = r.fits[j]
-        ax.fill_between(tau, r.low[:, j], r.high[:, j], color=color, alpha=0.18, lw=0)
-        ax.loglog(tau, r.allan.adev[:, j], "o", ms=3, color=color, label=f"{axis}")
-        ax.loglog(dense, np.sqrt(allan.model_avar(dense, fit.theta)), "-", lw=1.2, color=color, alpha=0.9)
-        for term, style, slope in (("white", "--", "-1/2"), ("flicker", ":", "0"), ("random_walk", "-.", "+1/2")):
-            if fit.values[term] <= 0:
-                continue
-            ax.loglog(dense, allan.slope_line(dense, fit, term), style, lw=0.8, color=color, alpha=0.7)
-        if fit.N > 0:
-            ax.plot([1.0], [fit.N], "s", ms=5, mfc="none", color=color)
-        if fit.K > 0:
-            ax.plot([3.0], [fit.K], "^", ms=5, mfc="none", color=color)
-    lo, hi = np.nanmin(r.low[r.low > 0]), np.nanmax(r.high)
-    ax.set_ylim(lo / 2, hi * 2)
-    ax.set_xlim(tau[0] / 1.5, tau[-1] * 1.5)
-    from matplotlib.lines import Line2D
+SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+TERMS = (  # term, line style, width (px), legend label: the slope lines of each axis's fit
+    ("white", "--", 1.0, "white noise N: slope −1/2\n(N at τ = 1 s, square)"),
+    ("flicker", ":", 1.3, "bias instability: slope 0\n(0.664 B)"),
+    ("random_walk", "--", 2.0, "rate random walk: slope +1/2\n(K at τ = 3 s, triangle)"),
+)
+KEY = "#4d4d4d"  # the legend's symbols for what every axis's colour draws
+WIDTH, HEIGHT, LEFT, RIGHT, TOP, BOTTOM = 1050, 640, 95, 270, 45, 60  # px
 
-    legend2 = [Line2D([], [], ls="--", color="0.3", label="white N: slope -1/2 (N at tau = 1 s, square)"),
-               Line2D([], [], ls=":", color="0.3", label="bias instability: slope 0 (0.664 B)"),
-               Line2D([], [], ls="-.", color="0.3", label="rate random walk: slope +1/2 (K at tau = 3 s, triangle)"),
-               Line2D([], [], ls="-", color="0.3", label="sum of the fitted terms")]
-    first = ax.legend(loc="upper right", fontsize=8, title="axis")
-    ax.add_artist(first)
-    ax.legend(handles=legend2, loc="lower left", fontsize=8)
-    ax.set_xlabel("tau [s]")
-    ax.set_ylabel(f"Allan deviation [{r.units}]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.set_title(f"{NAMES[r.sensor].capitalize()}: overlapping Allan deviation with confidence bands")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+
+def log_ticks(lo: float, hi: float) -> list[tuple[float, str]]:
+    """Ticks of a log axis over [lo, hi]: the decades (with 2 and 5 between where fewer than three
+    decades fall inside), labelled as decimals where all lie in 0.0001 ... 10000, else as powers of ten."""
+    a, b = math.floor(math.log10(lo)), math.ceil(math.log10(hi))
+    inside = [k for k in range(a, b + 1) if lo <= 10.0**k <= hi]
+    mantissas = (1,) if len(inside) >= 3 else (1, 2, 5)
+    ticks = [(m, k) for k in range(a, b + 1) for m in mantissas if lo <= m * 10.0**k <= hi]
+    decimal = all(-4 <= k <= 4 for _, k in ticks)
+
+    def label(m: int, k: int) -> str:
+        if decimal:
+            return f"{m * 10.0**k:g}"
+        power = f"10{str(k).translate(SUPERSCRIPT)}"
+        return power if m == 1 else f"{m}×{power}"
+
+    return [(m * 10.0**k, label(m, k)) for m, k in ticks] if len(ticks) >= 2 else []  # []: svgplot's own
+
+
+def _minor_grid(ax: Axes) -> None:
+    """Faint lines at 2 ... 9 times each decade inside the limits (the decades are the ticks' grid)."""
+    for (lo, hi), add in ((ax.x.fixed, ax.vline), (ax.y.fixed, ax.hline)):
+        for k in range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1):
+            for m in range(2, 10):
+                if lo < m * 10.0**k < hi:
+                    add(m * 10.0**k, color="#f3f3f3", width=1.0)
+
+
+def _triangle(ax: Axes, x: float, y: float, color: str, size: float = 9.0) -> None:
+    """An open triangle of ``size`` px centred on (x, y), drawn as a closed line on the log-log
+    axes' fixed limits (svgplot has no triangle marker)."""
+    left, top, w, h = ax.box
+    (x0, x1), (y0, y1) = ax.x.fixed, ax.y.fixed
+    per_x, per_y = w / math.log10(x1 / x0), h / math.log10(y1 / y0)  # px per decade
+    r = size / 2
+    px = np.array([0.0, r, -r, 0.0])  # apex up, base below; px right
+    py = np.array([r * 1.1, -r * 0.75, -r * 0.75, r * 1.1])  # px up
+    ax.line(x * 10.0 ** (px / per_x), y * 10.0 ** (py / per_y), color=color, width=1.3)
+
+
+def figure_allan(r: SensorNoise, confidence: float | None = None) -> Figure:
+    """One sensor's overlapping Allan deviation, log-log: per axis the points with their
+    confidence band, the fitted sum and each of its terms' slope lines (N at tau = 1 s marked by a
+    square, K at tau = 3 s by a triangle); the axes' legend and the lines' key beside the axes."""
+    tau = r.allan.tau
+    fig = Figure(WIDTH, HEIGHT, f"allan_{r.sensor}")
+    ((ax,),) = fig.grid(left=LEFT, right=RIGHT, top=TOP, bottom=BOTTOM)
+    ax.x.log = ax.y.log = True
+    lo, hi = float(np.nanmin(r.low[r.low > 0])), float(np.nanmax(r.high))
+    ax.x.fixed = (float(tau[0]) / 1.5, float(tau[-1]) * 1.5)
+    ax.y.fixed = (lo / 2, hi * 2)
+    ax.x.ticks_at, ax.y.ticks_at = log_ticks(*ax.x.fixed) or None, log_ticks(*ax.y.fixed) or None
+    _minor_grid(ax)
+    dense = np.logspace(np.log10(tau[0]), np.log10(tau[-1]), 200)
+    colors = [COLORS[j % len(COLORS)] for j in range(len(r.axes))]
+    for j in range(len(r.axes)):
+        ax.band(tau, r.low[:, j], r.high[:, j], color=colors[j], alpha=0.18)
+    for j, fit in enumerate(r.fits):
+        ax.line(dense, np.sqrt(allan.model_avar(dense, fit.theta)), color=colors[j], width=1.6, alpha=0.9)
+        for term, style, width, _ in TERMS:
+            if fit.values[term] > 0:
+                ax.line(dense, allan.slope_line(dense, fit, term), color=colors[j], width=width, style=style,
+                        alpha=0.7)
+    for j, axis in enumerate(r.axes):
+        ax.dots(tau, r.allan.adev[:, j], color=colors[j], size=5, label=axis)
+    for j, fit in enumerate(r.fits):
+        if fit.N > 0:
+            ax.dots([1.0], [fit.N], color=colors[j], size=8, marker="s-open")
+        if fit.K > 0:
+            _triangle(ax, 3.0, fit.K, colors[j])
+    # the key: what each axis's colour draws (symbols without data)
+    interval = f"{100 * confidence:.1f} % interval" if confidence is not None else "confidence interval"
+    ax.band([], [], [], color=KEY, alpha=0.3, label=f"{interval}\nof each point")
+    ax.line([], [], color=KEY, width=1.6, label="sum of the fitted terms")
+    for _, style, width, label in TERMS:
+        ax.line([], [], color=KEY, width=width, style=style, label=label)
+    ax.legend = True
+    ax.legend_title = "axis (points: measured)"
+    ax.xlabel = "averaging time τ [s]"
+    ax.ylabel = f"Allan deviation [{r.units.replace('^2', '²')}]"
+    ax.title = f"{NAMES[r.sensor].capitalize()}: overlapping Allan deviation with confidence bands"
+    return fig
 
 
 def _html_table(r: SensorNoise) -> str:
@@ -214,8 +275,8 @@ def report(ctx: Context) -> None:
     res: dict[str, SensorNoise] = ctx.results["noise"]
     conf = ctx.config.allan.confidence
     for sensor, r in res.items():
-        name = f"allan_{sensor}.png"
-        plot_sensor(ctx.out / name, r)
+        name = f"allan_{sensor}.svg"
+        figure_allan(r, conf).save(ctx.out / name)
         text = (f"<p>{r.allan.n} samples at {r.rate_hz:.4g} Hz ({r.allan.n / r.rate_hz:.0f} s), {r.conversion}. "
                 f"Bands: the {100 * conf:.1f} % chi-square interval of each point (equivalent degrees of freedom "
                 f"of NIST SP 1065 Table 5 for the noise dominating there).</p>" + _html_table(r))
