@@ -8,8 +8,8 @@ before and after on one scale, legends beside the axes, units on every axis, who
 for counts, the faces the poses covered. Long series are cut to the axes' pixel columns when
 drawn (see ``svgplot.envelope`` and ``svgplot.thin_points``).
 
-The other pipelines' reports (GNSS, camera, noise) still draw PNGs with matplotlib (the flight
-report is SVG too, in :mod:`.flight_report`):
+The flight, GNSS and noise reports draw SVG too (:mod:`.flight_report`, :mod:`.gnss_results`,
+:mod:`.noise_results`). The camera and camera–IMU reports still draw PNGs with matplotlib:
 ``plt`` imports it on first use, and ``write_html`` embeds both kinds of plot."""
 
 from __future__ import annotations
