@@ -8,7 +8,6 @@ and corner detection cost ~0.3 s an image; they are exercised end to end once, o
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -49,6 +48,43 @@ def _session(seed: int, offset: float, duration: float = 6.0, line_delay: float 
                   i.accel_random_walk, i.gyro_random_walk, "simulator", "none")
     c = s.cameras[0]
     return s, views, imu, CameraModel(c.model, c.width, c.height, np.asarray(c.intrinsics)), 1.0 / cfg.camera.rate_hz
+
+
+SVG_NS = "{http://www.w3.org/2000/svg}"
+
+
+def check_report_svgs(out: Path, expected: dict[str, tuple[str, ...]]) -> None:
+    """The report's plots: exactly the expected SVGs (no PNG), each XML with an <svg> root of a
+    positive size, inline in report.html (the file's markup itself), holding its axis labels,
+    title and legend text; no line drawn with more points than two per pixel column."""
+    import re
+    import xml.etree.ElementTree as ET
+
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert {p.name for p in out.glob("*.svg")} == set(expected) and not list(out.glob("*.png"))
+    assert page.count("<svg ") == len(expected) and "<img" not in page
+    for name, labels in expected.items():
+        markup = (out / name).read_text(encoding="utf-8")
+        root = ET.fromstring(markup)
+        assert root.tag == SVG_NS + "svg", (name, root.tag)
+        width, height = float(root.get("width")), float(root.get("height"))
+        assert 600 <= width <= 2000 and 300 <= height <= 1500, (name, width, height)
+        assert markup in page, name
+        texts = set()
+        for element in root.iter(SVG_NS + "text"):
+            lines = ["".join(span.itertext()) for span in element.iter(SVG_NS + "tspan")]
+            texts.update(lines)
+            texts.add(" ".join(lines))
+        for label in labels:
+            assert any(label in t for t in texts), (name, label)
+        for d in re.findall(r"<path d='(M[^']*)' stroke='#[0-9a-f]+' stroke-width", markup):
+            assert d.count(",") <= 2 * width + 50, (name, d.count(","))
+
+
+def check_no_plots(out: Path) -> None:
+    """``report.plots=false``: the results, but no plot file and no report.html."""
+    assert (out / "calibration.yaml").is_file()
+    assert not list(out.glob("*.svg")) and not list(out.glob("*.png")) and not (out / "report.html").exists()
 
 
 @pytest.mark.parametrize("seed,offset", [(1, 0.0125), (2, -0.008)])
@@ -105,7 +141,7 @@ def test_run_on_a_rendered_session(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "calibgraph", "run", "camera_imu", "--input", str(session / "mav0"),
                            "--set", f"target.kalibr_yaml={session / 'target.yaml'}",
                            "--prior", f"camera={session / 'camchain-imucam.yaml'}", "--out", str(out)],
-                          capture_output=True, text=True, cwd=tmp_path, env={**os.environ, "MPLBACKEND": "Agg"})
+                          capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = yaml.safe_load((out / "calibration.yaml").read_text())["camera_imu"]
     T_true = np.asarray(truth["T_cam_imu"])
@@ -118,8 +154,26 @@ def test_run_on_a_rendered_session(tmp_path):
     kalibr = read_calibrations([out / "camchain-imucam.yaml"])[0]
     np.testing.assert_allclose(kalibr.T_cam_imu, T, atol=1e-9)
     assert kalibr.time_offset_s == pytest.approx(result["time_offset_s"], abs=1e-12)
-    for name in ("report.html", "rotation_rates.png", "reprojection.png", "trajectory.png"):
-        assert (out / name).is_file()
+    ms = result["time_offset_s"] * 1e3
+    check_report_svgs(out, {
+        "rotation_rates.svg": ("ω_x [deg/s]", "ω_y [deg/s]", "ω_z [deg/s]", "IMU time since the first keyframe [s]",
+                               "gyro − bias", "camera (PnP),", "in the IMU frame",
+                               f"Rotation rates after alignment (time offset {ms:+.2f} ms)"),
+        "reprojection.svg": ("IMU time since the first keyframe [s]", "reprojection RMS [px]", "u residual [px]",
+                             "v residual [px]", "3 sigma", "corners (", "Reprojection error per image",
+                             "Residuals (model − measured)"),
+        "trajectory.svg": ("world y [m]", "world x [m]", "IMU", "target corners", "position − first [m]",
+                           "IMU time since the first keyframe [s]", "Estimated trajectory (world z down along gravity)"),
+        "time_offset_correlation.svg": ("time offset τ [ms] (t_imu = t_cam + τ)", "correlation of |ω| [1]",
+                                        "correlation", "start ", f"estimate {ms:+.2f} ms"),
+    })
+    quiet = tmp_path / "quiet"  # the same run without plots
+    proc = subprocess.run([sys.executable, "-m", "calibgraph", "run", "camera_imu", "--input", str(session / "mav0"),
+                           "--set", f"target.kalibr_yaml={session / 'target.yaml'}", "--set", "report.plots=false",
+                           "--prior", f"camera={session / 'camchain-imucam.yaml'}", "--out", str(quiet)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    check_no_plots(quiet)
 
 
 def test_refuses_a_recording_that_hardly_turns(tmp_path):

@@ -44,6 +44,43 @@ def _session(seed: int, offset: float, duration: float = 6.0):
     return s, rot.Attitudes(t_cam, R_cw, np.arange(len(t_cam)), "truth + noise"), imu
 
 
+SVG_NS = "{http://www.w3.org/2000/svg}"
+
+
+def check_report_svgs(out: Path, expected: dict[str, tuple[str, ...]]) -> None:
+    """The report's plots: exactly the expected SVGs (no PNG), each XML with an <svg> root of a
+    positive size, inline in report.html (the file's markup itself), holding its axis labels,
+    title and legend text; no line drawn with more points than two per pixel column."""
+    import re
+    import xml.etree.ElementTree as ET
+
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert {p.name for p in out.glob("*.svg")} == set(expected) and not list(out.glob("*.png"))
+    assert page.count("<svg ") == len(expected) and "<img" not in page
+    for name, labels in expected.items():
+        markup = (out / name).read_text(encoding="utf-8")
+        root = ET.fromstring(markup)
+        assert root.tag == SVG_NS + "svg", (name, root.tag)
+        width, height = float(root.get("width")), float(root.get("height"))
+        assert 600 <= width <= 2000 and 300 <= height <= 1500, (name, width, height)
+        assert markup in page, name
+        texts = set()
+        for element in root.iter(SVG_NS + "text"):
+            lines = ["".join(span.itertext()) for span in element.iter(SVG_NS + "tspan")]
+            texts.update(lines)
+            texts.add(" ".join(lines))
+        for label in labels:
+            assert any(label in t for t in texts), (name, label)
+        for d in re.findall(r"<path d='(M[^']*)' stroke='#[0-9a-f]+' stroke-width", markup):
+            assert d.count(",") <= 2 * width + 50, (name, d.count(","))
+
+
+def check_no_plots(out: Path) -> None:
+    """``report.plots=false``: the results, but no plot file and no report.html."""
+    assert (out / "calibration.yaml").is_file()
+    assert not list(out.glob("*.svg")) and not list(out.glob("*.png")) and not (out / "report.html").exists()
+
+
 def _config(**targetless) -> CameraImuConfig:
     return CameraImuConfig.model_validate({"pipeline": "camera_imu", "target": {"type": "none"},
                                            "targetless": targetless})
@@ -140,5 +177,20 @@ def test_run_on_a_rendered_room(tmp_path):
     assert not (out / "camchain-imucam.yaml").exists()  # it would need the translation
     cal = read_calibrations([out / "calibration.yaml"])[0]  # readable back: intrinsics and offset, no T_cam_imu
     assert cal.T_cam_imu is None and cal.time_offset_s == pytest.approx(result["time_offset_s"], abs=1e-12)
-    for name in ("report.html", "rotation_rates.png", "rotation_residuals.png", "camchain.yaml"):
-        assert (out / name).is_file()
+    assert (out / "camchain.yaml").is_file()
+    ms = result["time_offset_s"] * 1e3
+    check_report_svgs(out, {
+        "rotation_rates.svg": ("ω_x [deg/s]", "ω_y [deg/s]", "ω_z [deg/s]", "IMU time since the first image [s]",
+                               "gyro − bias", "camera (SfM),", "in the IMU frame",
+                               f"Rotation rates after alignment (time offset {ms:+.2f} ms)"),
+        "rotation_residuals.svg": ("camera time since the first image [s]", "rotation residual [deg]", "±3 sigma",
+                                   "Camera against gyro rotation per pair of images",
+                                   f"sigma {result['rotation_measurement']['sigma_deg']:.4f} deg"),
+        "time_offset_correlation.svg": ("time offset τ [ms] (t_imu = t_cam + τ)", "correlation of |ω| [1]",
+                                        "correlation", "start ", f"estimate {ms:+.2f} ms"),
+    })
+    quiet = tmp_path / "quiet"  # the same run without plots
+    proc = _run(["--input", str(session / "mav0"), "--set", "target.type=none", "--set", "report.plots=false",
+                 "--prior", f"camera={session / 'camchain-imucam.yaml'}", "--out", str(quiet)], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    check_no_plots(quiet)

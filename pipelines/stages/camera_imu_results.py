@@ -1,19 +1,28 @@
 """The camera-IMU pipeline's files: ``calibration.yaml`` (``camera_imu:`` and the ``camera:``
 used), Kalibr's ``camchain-imucam.yaml``, and the report (rotation rates after alignment,
-reprojection residuals, the estimated trajectory)."""
+reprojection residuals, the estimated trajectory, the time offset's start-value search).
+
+The report's plots are SVGs drawn by :mod:`calibgraph.svgplot`, as the IMU, flight, GNSS and noise
+reports' are: each is built by a ``figure_*`` function that returns the
+:class:`~calibgraph.svgplot.Figure` (its axes' labels, limits and series can be read before it is
+written), written as ``NAME.svg`` beside ``report.html``, which shows it inline; no plotting
+library is imported. The trajectory and the residual scatter are drawn to scale (equal axes)."""
 
 from __future__ import annotations
 
 import html
+from pathlib import Path
 
 import gtsam
 import numpy as np
 
+from calibgraph import svgplot
 from calibgraph.pipelines.base import Context, ReportSection
 from calibgraph.pipelines.stages.flight_data import interval_mean
-from calibgraph.pipelines.stages.report import plt, write_html
+from calibgraph.pipelines.stages.report import write_html
 from calibgraph.pipelines.stages.camera_results import intrinsics_keys, sigma_keys
 from calibgraph.pipelines.stages.results import mat, vec, write_calibration
+from calibgraph.svgplot import Figure
 from calibgraph.vision.calibration_files import CameraCalibration, write_kalibr_camchain
 
 
@@ -89,22 +98,29 @@ def write(ctx: Context, model_text: str, frames: str) -> None:
 # -- report --------------------------------------------------------------------------------------
 
 
-def plot_rates(path, t: np.ndarray, gyro: np.ndarray, cam: np.ndarray, td: float, source: str, xlabel: str) -> None:
-    """The gyro (bias removed) against the camera's rotation rate turned into the IMU frame, per axis."""
-    fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
-    for i, ax in enumerate(axes):
-        ax.plot(t, np.degrees(gyro[:, i]), lw=1.0, label="gyro − bias")
-        ax.plot(t, np.degrees(cam[:, i]), lw=1.0, ls="--", label=f"camera ({source}), in the IMU frame")
-        ax.set_ylabel(f"ω_{'xyz'[i]} [deg/s]")
-    axes[0].legend(fontsize=8)
-    axes[0].set_title(f"Rotation rates after alignment (time offset {td * 1e3:+.2f} ms)")
-    axes[-1].set_xlabel(xlabel)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+GYRO, CAMERA = svgplot.COLORS[2], svgplot.COLORS[3]  # blue, orange: the PNGs' (matplotlib's first two)
+XYZ = (svgplot.COLORS[2], svgplot.COLORS[3], svgplot.COLORS[1])  # x, y, z: blue, orange, green as the PNGs had
 
 
-def _rates(path, ctx: Context) -> None:
+def figure_rates(t: np.ndarray, gyro: np.ndarray, cam: np.ndarray, td: float, source: str, xlabel: str) -> Figure:
+    """The gyro (bias removed) against the camera's rotation rate turned into the IMU frame, per
+    axis (deg/s), on one time scale."""
+    fig = Figure(1100, 700, "rotation_rates")
+    label = f"camera ({source}),\nin the IMU frame"
+    rows = fig.grid(3, 1, left=85, right=60 + int(svgplot.text_width("in the IMU frame", svgplot.FONT - 1)),
+                    top=45, bottom=55, hspace=18, sharex=True)
+    for i, (ax,) in enumerate(rows):
+        ax.line(t, np.degrees(gyro[:, i]), color=GYRO, width=1.2, label="gyro − bias" if i == 0 else "")
+        ax.line(t, np.degrees(cam[:, i]), color=CAMERA, width=1.2, style="--", label=label if i == 0 else "")
+        ax.ylabel = f"ω_{'xyz'[i]} [deg/s]"
+    top = rows[0][0]
+    top.title = f"Rotation rates after alignment (time offset {td * 1e3:+.2f} ms)"
+    top.legend = True
+    rows[-1][0].xlabel = xlabel
+    return fig
+
+
+def _rates(ctx: Context) -> Figure:
     """The rates at the estimated offset, the gyro bias of the nearest keyframes removed."""
     start = ctx.results["camera_imu_start"]
     sol = ctx.results["camera_imu"]
@@ -118,83 +134,103 @@ def _rates(path, ctx: Context) -> None:
     bias = np.column_stack([np.interp(spans.mean(axis=1) + td, sol.keyframes, sol.states.bias[:, 3 + i])
                             for i in range(3)])
     cam = start.rate_cam[inside] @ R_bc.T
-    plot_rates(path, spans.mean(axis=1) + td - sol.keyframes[0], gyro - bias, cam, td, "PnP",
-               "IMU time since the first keyframe [s]")
+    return figure_rates(spans.mean(axis=1) + td - sol.keyframes[0], gyro - bias, cam, td, "PnP",
+                        "IMU time since the first keyframe [s]")
 
 
-def _residuals(path, ctx: Context) -> None:
+def figure_reprojection(ctx: Context) -> Figure:
+    """Left: the reprojection RMS of each image over time; right: every corner's residual (model −
+    measured, px) to scale, with the 3-sigma circle, on ± max(4 sigma, the 99.5th percentile)."""
     sol = ctx.results["camera_imu"]
     res = [r[np.all(np.isfinite(r), axis=1)] for r in sol.residuals]
     rms = [float(np.sqrt(np.mean(np.sum(r ** 2, axis=1)))) if len(r) else np.nan for r in res]
     allr = np.concatenate(res)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    axes[0].plot(sol.keyframes - sol.keyframes[0], rms, ".", ms=3)
-    axes[0].set_xlabel("IMU time since the first keyframe [s]")
-    axes[0].set_ylabel("reprojection RMS [px]")
-    axes[0].set_title("Reprojection error per image")
-    lim = max(4 * sol.sigma_px, float(np.percentile(np.abs(allr), 99.5)))
-    axes[1].plot(allr[:, 0], allr[:, 1], ".", ms=1, alpha=0.4)
-    axes[1].add_patch(plt.Circle((0, 0), 3 * sol.sigma_px, fill=False, color="k", ls="--", label="3 sigma"))
-    axes[1].set_xlim(-lim, lim)
-    axes[1].set_ylim(-lim, lim)
-    axes[1].set_aspect("equal")
-    axes[1].set_xlabel("u residual [px]")
-    axes[1].set_ylabel("v residual [px]")
-    axes[1].set_title(f"Residuals (model − measured), sigma {sol.sigma_px:.3f} px")
-    axes[1].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    fig = Figure(1100, 440, "reprojection")
+    a1 = fig.add_axes(85, 45, 440, 330)
+    a1.dots(sol.keyframes - sol.keyframes[0], rms, color=GYRO, size=3.5)
+    a1.xlabel = "IMU time since the first keyframe [s]"
+    a1.ylabel = "reprojection RMS [px]"
+    a1.title = "Reprojection error per image"
+    a1.title_size = 12.0
+    a2 = fig.add_axes(640, 45, 330, 330)
+    lim = max(4 * sol.sigma_px, float(np.percentile(np.abs(allr), 99.5))) if len(allr) else 4 * sol.sigma_px
+    a2.x.fixed = a2.y.fixed = (-lim, lim)
+    a2.equal = True
+    a2.dots(allr[:, 0], allr[:, 1], color=GYRO, size=2.0, alpha=0.4, label=f"corners ({len(allr)})")
+    ring = np.linspace(0, 2 * np.pi, 181)
+    r3 = 3 * sol.sigma_px
+    a2.line(r3 * np.cos(ring), r3 * np.sin(ring), color="#000", width=1.0, style="--", label="3 sigma")
+    a2.xlabel, a2.ylabel = "u residual [px]", "v residual [px]"
+    a2.title = f"Residuals (model − measured), sigma {sol.sigma_px:.3f} px"
+    a2.title_size = 12.0
+    a2.legend = True
+    return fig
 
 
-def _trajectory(path, ctx: Context) -> None:
+def figure_trajectory(ctx: Context) -> Figure:
+    """Left: the IMU's track and the target's corners from above (world y right, x up), to scale;
+    right: the position less the first over time, per axis."""
     sol = ctx.results["camera_imu"]
     p = sol.states.p
     t = sol.keyframes - sol.keyframes[0]
     T_wt = sol.states.T_wt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    axes[0].plot(p[:, 1], p[:, 0], lw=1.0, label="IMU")
     corners = ctx.results["camera_detections"].target.points
     q = corners @ T_wt.rotation().matrix().T + T_wt.translation()
-    axes[0].plot(q[:, 1], q[:, 0], ".", ms=2, color="k", label="target corners")
-    axes[0].set_xlabel("world y [m]")
-    axes[0].set_ylabel("world x [m]")
-    axes[0].set_aspect("equal", adjustable="datalim")
-    axes[0].legend(fontsize=8)
-    axes[0].set_title("Estimated trajectory (world z down along gravity)")
+    fig = Figure(1200, 460, "trajectory")
+    legend = 30 + svgplot.text_width("target corners", svgplot.FONT - 1)
+    (a1, a2), = fig.grid(1, 2, left=85, right=70, top=45, bottom=60, wspace=legend + 100)
+    a1.line(p[:, 1], p[:, 0], color=GYRO, width=1.2, path=True, label="IMU")
+    a1.dots(q[:, 1], q[:, 0], color="#000", size=2.5, label="target corners")
+    a1.equal = True
+    a1.xlabel, a1.ylabel = "world y [m]", "world x [m]"
+    a1.title = "Estimated trajectory (world z down along gravity)"
+    a1.title_size = 12.0
+    a1.legend = True
     for i in range(3):
-        axes[1].plot(t, p[:, i] - p[0, i], lw=1.0, label="xyz"[i])
-    axes[1].set_xlabel("IMU time since the first keyframe [s]")
-    axes[1].set_ylabel("position − first [m]")
-    axes[1].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+        a2.line(t, p[:, i] - p[0, i], color=XYZ[i], width=1.2, label="xyz"[i])
+    a2.xlabel = "IMU time since the first keyframe [s]"
+    a2.ylabel = "position − first [m]"
+    a2.title = "Position over time"
+    a2.title_size = 12.0
+    a2.legend = True
+    return fig
 
 
-def plot_correlation(path, ctx: Context) -> None:
-    """The start value's search: the correlation of the camera's and the gyro's |ω| over the offset."""
+def figure_correlation(ctx: Context) -> Figure:
+    """The start value's search: the correlation of the camera's and the gyro's |ω| over the
+    offset, the start value found and the estimate (shared by the targetless pipeline)."""
     start = ctx.results["camera_imu_start"]
     sol = ctx.results["camera_imu"]
     taus, corr = start.correlation
-    fig, ax = plt.subplots(figsize=(8, 3.2))
+    fig = Figure(900, 340, "time_offset_correlation")
+    legend = 30 + svgplot.text_width("estimate +00.00 ms", svgplot.FONT - 1)
+    ((ax,),) = fig.grid(left=85, right=legend + 25, top=30, bottom=55)
     ok = np.isfinite(corr)
-    ax.plot(taus[ok] * 1e3, corr[ok], lw=1.0)
-    ax.axvline(start.time_offset * 1e3, color="k", ls="--", lw=0.8, label=f"start {start.time_offset * 1e3:+.2f} ms")
-    ax.axvline(sol.time_offset * 1e3, color="#d62728", lw=0.8, label=f"estimate {sol.time_offset * 1e3:+.2f} ms")
-    ax.set_xlabel("time offset τ [ms] (t_imu = t_cam + τ)")
-    ax.set_ylabel("correlation of |ω|")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    ax.line(taus[ok] * 1e3, corr[ok], color=GYRO, width=1.2, label="correlation")
+    # the estimate under the start value's dashes: both show where they nearly coincide
+    ax.vline(sol.time_offset * 1e3, color=svgplot.COLORS[0], width=1.6, label=f"estimate {sol.time_offset * 1e3:+.2f} ms")
+    ax.vline(start.time_offset * 1e3, color="#000", width=1.0, style="--", label=f"start {start.time_offset * 1e3:+.2f} ms")
+    ax.xlabel = "time offset τ [ms] (t_imu = t_cam + τ)"
+    ax.ylabel = "correlation of |ω| [1]"
+    ax.legend = True
+    return fig
 
 
-def report(ctx: Context) -> None:
-    _rates(ctx.out / "rotation_rates.png", ctx)
-    _residuals(ctx.out / "reprojection.png", ctx)
-    _trajectory(ctx.out / "trajectory.png", ctx)
-    plot_correlation(ctx.out / "time_offset_correlation.png", ctx)
+def save(fig: Figure, out: Path, figures: dict[str, Figure] | None) -> str:
+    """``NAME.svg`` (NAME the figure's) into ``out``, and the figure into ``figures`` under that file
+    name; returns the file name."""
+    name = f"{fig.name}.svg"
+    fig.save(Path(out) / name)
+    if figures is not None:
+        figures[name] = fig
+    return name
+
+
+def report(ctx: Context, figures: dict[str, Figure] | None = None) -> None:
+    """The plots (SVG) and ``report.html`` into ``ctx.out``; the figures also into ``figures`` by
+    file name, for a caller that reads them back."""
+    for fig in (_rates(ctx), figure_reprojection(ctx), figure_trajectory(ctx), figure_correlation(ctx)):
+        save(fig, ctx.out, figures)
     sec = ctx.results["calibration"]["camera_imu"]
     T = np.asarray(sec["T_cam_imu"])
     rpy = np.degrees(gtsam.Rot3(T[:3, :3]).xyz())
@@ -204,9 +240,9 @@ def report(ctx: Context) -> None:
         ("time offset [ms]", f"{sec['time_offset_s'] * 1e3:+.3f}", f"{sec['time_offset_sigma_s'] * 1e3:.3f}")])
     table = f"<table><tr><th>T_cam_imu</th><th>value</th><th>1-sigma</th></tr>{rows}</table>"
     sections = [
-        ReportSection("Camera–IMU", table, [("rotation_rates.png", "Gyro and camera rotation rate after alignment"),
-                                            ("time_offset_correlation.png", "Start value of the time offset")]),
-        ReportSection("Residuals", "", [("reprojection.png", "Reprojection residuals")]),
-        ReportSection("Trajectory", "", [("trajectory.png", "Estimated IMU trajectory")]),
+        ReportSection("Camera–IMU", table, [("rotation_rates.svg", "Gyro and camera rotation rate after alignment"),
+                                            ("time_offset_correlation.svg", "Start value of the time offset")]),
+        ReportSection("Residuals", "", [("reprojection.svg", "Reprojection residuals")]),
+        ReportSection("Trajectory", "", [("trajectory.svg", "Estimated IMU trajectory")]),
     ]
     write_html(ctx.out / "report.html", "calibgraph camera-IMU calibration", ctx.results["calibration"], sections)

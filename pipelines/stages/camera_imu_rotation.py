@@ -476,8 +476,9 @@ class RotationReportStage:
             report(ctx)
 
 
-def _rates(path, ctx) -> None:
-    from calibgraph.pipelines.stages.camera_imu_results import plot_rates
+def _rates(ctx):
+    """The rates at the estimated offset, the (mean) gyro bias removed: ``rotation_rates``."""
+    from calibgraph.pipelines.stages.camera_imu_results import figure_rates
 
     start: RotationStart = ctx.results["camera_imu_start"]
     sol: RotationSolution = ctx.results["camera_imu"]
@@ -488,41 +489,44 @@ def _rates(path, ctx) -> None:
     gyro = interval_mean(imu.t, imu.gyro, spans[:, 0] + td, spans[:, 1] + td) - sol.gyro_bias.mean(axis=0)
     cam = start.rate_cam[inside] @ sol.R_bc.T
     t = spans.mean(axis=1) + td - (spans[0, 0] + td)
-    plot_rates(path, t, gyro, cam, td, "SfM", "IMU time since the first image [s]")
+    return figure_rates(t, gyro, cam, td, "SfM", "IMU time since the first image [s]")
 
 
-def _residuals(path, ctx) -> None:
-    from calibgraph.pipelines.stages.report import plt
+def _residuals(ctx):
+    """Each pair's rotation residual (deg) per axis over time and ±3 sigma: ``rotation_residuals``."""
+    from calibgraph import svgplot
+    from calibgraph.pipelines.stages.camera_imu_results import XYZ
 
     sol: RotationSolution = ctx.results["camera_imu"]
     att: Attitudes = ctx.results["camera_imu_attitudes"]
     t = 0.5 * (att.t[sol.pairs[:, 0]] + att.t[sol.pairs[:, 1]]) - att.t[0]
-    fig, ax = plt.subplots(figsize=(11, 3.5))
+    fig = svgplot.Figure(1100, 380, "rotation_residuals")
+    ((ax,),) = fig.grid(left=85, right=60 + int(svgplot.text_width("±3 sigma", svgplot.FONT - 1)), top=45,
+                        bottom=55)
     for i in range(3):
-        ax.plot(t, np.degrees(sol.residuals[:, i]), ".", ms=3, label="xyz"[i])
-    ax.axhline(3 * np.degrees(sol.sigma_rad), color="k", ls="--", lw=0.8)
-    ax.axhline(-3 * np.degrees(sol.sigma_rad), color="k", ls="--", lw=0.8, label="±3 sigma")
-    ax.set_xlabel("camera time since the first image [s]")
-    ax.set_ylabel("rotation residual [deg]")
-    ax.set_title(f"Camera against gyro rotation per pair of images (sigma {np.degrees(sol.sigma_rad):.4f} deg, "
-                 f"lag-one correlation {sol.lag1_correlation:+.2f})")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+        ax.dots(t, np.degrees(sol.residuals[:, i]), color=XYZ[i], size=3.5, label="xyz"[i])
+    three = 3 * np.degrees(sol.sigma_rad)
+    ax.hline(three, color="#000", width=0.9, style="--", label="±3 sigma")
+    ax.hline(-three, color="#000", width=0.9, style="--")
+    ax.xlabel = "camera time since the first image [s]"
+    ax.ylabel = "rotation residual [deg]"
+    ax.title = (f"Camera against gyro rotation per pair of images (sigma {np.degrees(sol.sigma_rad):.4f} deg, "
+                f"lag-one correlation {sol.lag1_correlation:+.2f})")
+    ax.legend = True
+    return fig
 
 
-def report(ctx) -> None:
+def report(ctx, figures: dict | None = None) -> None:
+    """The plots (SVG, :mod:`calibgraph.svgplot`) and ``report.html`` into ``ctx.out``; the figures
+    also into ``figures`` by file name, for a caller that reads them back."""
     import html
 
     from calibgraph.pipelines.base import ReportSection
+    from calibgraph.pipelines.stages.camera_imu_results import figure_correlation, save
     from calibgraph.pipelines.stages.report import write_html
 
-    _rates(ctx.out / "rotation_rates.png", ctx)
-    _residuals(ctx.out / "rotation_residuals.png", ctx)
-    from calibgraph.pipelines.stages.camera_imu_results import plot_correlation
-
-    plot_correlation(ctx.out / "time_offset_correlation.png", ctx)
+    for fig in (_rates(ctx), _residuals(ctx), figure_correlation(ctx)):
+        save(fig, ctx.out, figures)
     sec = ctx.results["calibration"]["camera_imu"]
     rpy = np.degrees(gtsam.Rot3(np.asarray(sec["R_cam_imu"])).xyz())
     rows = "".join(f"<tr><td>{html.escape(n)}</td><td>{v}</td><td>{s}</td></tr>" for n, v, s in [
@@ -532,9 +536,9 @@ def report(ctx) -> None:
     table = f"<table><tr><th>camera-IMU</th><th>value</th><th>1-sigma</th></tr>{rows}</table>"
     sections = [
         ReportSection("Camera–IMU (targetless)", table,
-                      [("rotation_rates.png", "Gyro and camera rotation rate after alignment"),
-                       ("time_offset_correlation.png", "Start value of the time offset")]),
-        ReportSection("Residuals", "", [("rotation_residuals.png", "Rotation residual per pair of images")]),
+                      [("rotation_rates.svg", "Gyro and camera rotation rate after alignment"),
+                       ("time_offset_correlation.svg", "Start value of the time offset")]),
+        ReportSection("Residuals", "", [("rotation_residuals.svg", "Rotation residual per pair of images")]),
     ]
     write_html(ctx.out / "report.html", "calibgraph camera-IMU calibration (targetless)", ctx.results["calibration"],
                sections)
