@@ -17,6 +17,10 @@ band to each pixel column's outermost edges, a path that is no function of x (a 
 ``path=True``) to one point per pixel it passes (``thin_path``).
 Text widths are estimated from the character count (no font metrics): titles that would not fit
 are set smaller.
+
+Raster content (a camera image, a heat map) is an ``<image>`` with an embedded PNG
+(:meth:`Axes.image`, encoded with OpenCV, imported only then), resampled to the pixels its extent
+covers; :meth:`Axes.colorbar` puts a colour bar (viridis, ticked) among the legend entries.
 """
 
 from __future__ import annotations
@@ -127,6 +131,40 @@ def sequential(fraction: np.ndarray) -> list[str]:
     i = np.minimum(f.astype(int), len(_VIRIDIS) - 2)
     rgb = _VIRIDIS[i] + (f - i)[:, None] * (_VIRIDIS[i + 1] - _VIRIDIS[i])
     return ["#%02x%02x%02x" % tuple(int(round(c)) for c in row) for row in rgb]
+
+
+def viridis_rgb(fraction: np.ndarray) -> np.ndarray:
+    """RGB (uint8, one more axis of 3) of viridis for values in [0, 1] (NaN as 0)."""
+    f = np.clip(np.nan_to_num(np.asarray(fraction, float), nan=0.0), 0.0, 1.0) * (len(_VIRIDIS) - 1)
+    i = np.minimum(f.astype(int), len(_VIRIDIS) - 2)
+    rgb = _VIRIDIS[i] + (f - i)[..., None] * (_VIRIDIS[i + 1] - _VIRIDIS[i])
+    return np.round(rgb).astype(np.uint8)
+
+
+def png_data_uri(raster: np.ndarray, width: int | None = None, height: int | None = None,
+                 nearest: bool = False) -> str:
+    """``raster`` (uint8 grey, or RGB) as a ``data:image/png;base64,`` URI, resampled to ``width``
+    x ``height`` pixels where given: shrunk by area averaging, enlarged only when ``nearest``
+    (cells kept sharp; a smooth image is left for the renderer to enlarge)."""
+    import base64
+
+    import cv2
+
+    a = np.ascontiguousarray(raster)
+    if a.dtype != np.uint8:
+        a = np.clip(np.round(a), 0, 255).astype(np.uint8)
+    if width is not None and height is not None:
+        w, h = max(int(round(width)), 1), max(int(round(height)), 1)
+        if nearest:
+            a = cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
+        elif w < a.shape[1] or h < a.shape[0]:
+            a = cv2.resize(a, (min(w, a.shape[1]), min(h, a.shape[0])), interpolation=cv2.INTER_AREA)
+    if a.ndim == 3:
+        a = np.ascontiguousarray(a[..., ::-1])  # OpenCV writes BGR
+    ok, buf = cv2.imencode(".png", a)
+    if not ok:
+        raise ValueError("PNG encoding failed")
+    return "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
 
 
 def text_width(text: str, size: float = FONT) -> float:
@@ -278,6 +316,8 @@ class Series:
     text: str = ""
     offset: tuple[float, float] = (0.0, 0.0)  # text: px right and up of its position
     path: bool = False  # line: not a function of x (a track): thinned along the path when drawn
+    raster: np.ndarray | None = None  # image: rows x columns, uint8 grey or rows x columns x 3 RGB
+    nearest: bool = False  # image: cells kept sharp (a heat map), else smoothed when resampled
 
 
 class Axes:
@@ -326,6 +366,31 @@ class Axes:
     def note(self, label: str) -> Series:
         """A legend entry without a symbol or data: a statistic, a count of what is not shown."""
         s = Series("note", np.array([]), np.array([]), TEXT, label)
+        self.series.append(s)
+        return s
+
+    def image(self, array, extent: Sequence[float], vmin: float | None = None, vmax: float | None = None,
+              nearest: bool = False) -> Series:
+        """A raster over ``extent`` = (x at the left edge of column 0, x at the right edge of the
+        last column, y at the top edge of row 0, y at the bottom edge of the last row), in data units:
+        uint8 grey (rows x columns), RGB (rows x columns x 3, uint8), or values (float, 2-D) drawn
+        in viridis from ``vmin`` to ``vmax`` (their range by default). Written as an embedded PNG
+        resampled to the pixels it covers; ``nearest`` keeps cells sharp (a heat map)."""
+        a = np.asarray(array)
+        if a.ndim == 2 and a.dtype != np.uint8:
+            v = a.astype(float)
+            lo = float(np.nanmin(v)) if vmin is None else float(vmin)
+            hi = float(np.nanmax(v)) if vmax is None else float(vmax)
+            a = viridis_rgb((v - lo) / (hi - lo) if hi > lo else np.zeros_like(v))
+        x0, x1, y0, y1 = (float(e) for e in extent)
+        s = Series("image", np.array([x0, x1]), np.array([y0, y1]), raster=a, nearest=nearest)
+        return self._add(s, s.x, s.y)
+
+    def colorbar(self, vmin: float, vmax: float, label: str, integer: bool = False, height: float = 180.0) -> Series:
+        """A colour bar (viridis, ``vmin`` at the bottom, ``vmax`` at the top, ``height`` px, ticked;
+        whole numbers with ``integer``) among the legend entries, under ``label``."""
+        s = Series("colorbar", np.array([float(vmin), float(vmax)]), np.array([]), TEXT, label, float(height),
+                   "integer" if integer else None)
         self.series.append(s)
         return s
 
@@ -399,7 +464,7 @@ class Axes:
         left, top, w, _ = self.box
         x = left + w + 12 + (self._right_axis_width() if self.right is not None else 0)
         entries = self.legend_entries()
-        width = 30 + max((text_width(s.label, FONT - 1) for s in entries), default=0)
+        width = max((_legend_width(s) for s in entries), default=30)
         height = sum(_legend_height(s) for s in entries)
         if self.legend_title:
             width = max(width, text_width(self.legend_title, FONT - 1))
@@ -450,7 +515,7 @@ class Axes:
         if not self.is_twin and self.frame:
             out.append(self._grid(fx, fy))
         out.append(f"<g clip-path='url(#{clip_id})'>")
-        out += [_draw(s, self, fx, fy) for s in self.series if s.kind not in ("text", "note")]
+        out += [_draw(s, self, fx, fy) for s in self.series if s.kind not in ("text", "note", "colorbar")]
         out.append("</g>")
         out += [_draw(s, self, fx, fy) for s in self.series if s.kind == "text"]
         out.append(self._axes_lines(fx, fy))
@@ -532,6 +597,9 @@ class Axes:
             mid = y + 0.5 * FONT + 1
             if s.kind == "note":  # no symbol: the text where the symbols are
                 out.append(_text(x, mid, s.label, size=FONT - 1, anchor="start", baseline="central"))
+            elif s.kind == "colorbar":  # the label, the bar under it, ticks on its right
+                out.append(_text(x, mid, s.label, size=FONT - 1, anchor="start", baseline="central"))
+                out.append(_colorbar(s, x, y + _colorbar_label_height(s)))
             else:
                 out.append(_legend_symbol(s, x, mid))
                 out.append(_text(x + 26, mid, s.label, size=FONT - 1, anchor="start", baseline="central"))
@@ -540,7 +608,48 @@ class Axes:
 
 
 def _legend_height(s: Series) -> float:
+    if s.kind == "colorbar":
+        return _colorbar_label_height(s) + s.width + 0.5 * FONT + 8
     return 1.15 * (FONT - 1) * (s.label.count("\n") + 1) + 6
+
+
+def _legend_width(s: Series) -> float:
+    if s.kind == "colorbar":
+        labels = _colorbar_ticks(s)[1]
+        return max(text_width(s.label, FONT - 1), 22 + max((text_width(t, FONT - 1) for t in labels), default=0))
+    return 30 + text_width(s.label, FONT - 1)
+
+
+def _colorbar_label_height(s: Series) -> float:
+    return 1.15 * (FONT - 1) * (s.label.count("\n") + 1) + 6
+
+
+def _colorbar_ticks(s: Series) -> tuple[np.ndarray, list[str]]:
+    lo, hi = float(s.x[0]), float(s.x[1])
+    scale = Scale(integer=s.style == "integer")
+    if not hi > lo:
+        ticks = np.array([lo])
+    else:
+        ticks = scale.tick_values(lo, hi, count=max(2, int(s.width / 40)))
+    return ticks, scale.labels(ticks)
+
+
+def _colorbar(s: Series, x: float, top: float) -> str:
+    """A vertical viridis bar of ``s.width`` px from ``top``, 14 px wide, ticks and labels right of it."""
+    h = int(round(s.width))
+    lo, hi = float(s.x[0]), float(s.x[1])
+    ramp = viridis_rgb(np.linspace(1.0, 0.0, h))[:, None, :].repeat(14, axis=1)
+    out = [f"<image x='{x:.1f}' y='{top:.1f}' width='14' height='{h}' preserveAspectRatio='none' "
+           f"href='{png_data_uri(ramp)}'/>",
+           f"<rect x='{x:.1f}' y='{top:.1f}' width='14' height='{h}' fill='none' stroke='#444'/>"]
+    ticks, labels = _colorbar_ticks(s)
+    marks = []
+    for v, text in zip(ticks.tolist(), labels):
+        p = top + h * (1 - (v - lo) / (hi - lo)) if hi > lo else top + h / 2
+        marks.append(f"M{x + 14:.1f} {p:.1f}h4")
+        out.append(_text(x + 21, p, text, size=FONT - 1, anchor="start", baseline="central"))
+    out.append(f"<path d='{' '.join(marks)}' stroke='#444' fill='none'/>")
+    return "".join(out)
 
 
 def _legend_symbol(s: Series, x: float, y: float) -> str:
@@ -646,6 +755,16 @@ def _draw(s: Series, ax: Axes, fx, fy) -> str:
                 parts.append("M" + _points(cx, ct) + " L" + _points(cx[::-1], cb[::-1]) + "Z")
         d = " ".join(parts)
         return f"<path d='{d}' fill='{s.color}' fill-opacity='{s.alpha:g}' stroke='none'/>" if d else ""
+    if s.kind == "image":
+        xa, xb = (float(v) for v in fx(s.x))
+        ya, yb = (float(v) for v in fy(s.y))
+        a = s.raster
+        if xb < xa:
+            a, (xa, xb) = a[:, ::-1], (xb, xa)
+        if yb < ya:
+            a, (ya, yb) = a[::-1], (yb, ya)
+        return (f"<image x='{xa:.1f}' y='{ya:.1f}' width='{xb - xa:.1f}' height='{yb - ya:.1f}' "
+                f"preserveAspectRatio='none' href='{png_data_uri(a, xb - xa, yb - ya, s.nearest)}'/>")
     if s.kind == "span":
         d = "".join(f"M{a:.1f} {top:.1f}H{max(b, a + 0.5):.1f}V{top + h:.1f}H{a:.1f}Z"
                     for a, b in zip(fx(s.x).tolist(), fx(s.y).tolist()))
@@ -711,5 +830,5 @@ class Figure:
         Path(path).write_text(self.svg(), encoding="utf-8")
 
 
-__all__ = ["COLORS", "Axes", "Figure", "Scale", "Series", "envelope", "sequential", "share", "text_width", "thin_path",
-           "thin_points"]
+__all__ = ["COLORS", "Axes", "Figure", "Scale", "Series", "envelope", "png_data_uri", "sequential", "share", "text_width",
+           "thin_path", "thin_points", "viridis_rgb"]

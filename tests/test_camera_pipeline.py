@@ -4,7 +4,10 @@ truth over seeds (chi-square), a rendered session end to end, the exports read b
 
 from __future__ import annotations
 
+import base64
 import csv
+import re
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import cv2
@@ -40,6 +43,44 @@ def _corners(out: Path, camera: str = "cam0"):
     return [np.array(v) for _, v in sorted(frames.items())]
 
 
+SVG = "{http://www.w3.org/2000/svg}"
+PLOTS = ("reprojection_per_image.svg", "coverage.svg", "residual_vectors.svg", "undistorted.svg")
+
+
+def _text(root) -> str:
+    return " ".join("".join(t.itertext()) for t in root.iter(SVG + "text"))
+
+
+def _rasters(root) -> list[tuple[float, float, np.ndarray]]:
+    """Each embedded PNG of an SVG: its shown width and height and the decoded image."""
+    out = []
+    for im in root.iter(SVG + "image"):
+        href = im.get("href")
+        assert href.startswith("data:image/png;base64,")
+        pixels = cv2.imdecode(np.frombuffer(base64.b64decode(href.split(",", 1)[1]), np.uint8), cv2.IMREAD_UNCHANGED)
+        assert pixels is not None
+        out.append((float(im.get("width")), float(im.get("height")), pixels))
+    return out
+
+
+def _check_plots(out: Path, expected: dict[str, list[str]]) -> dict:
+    """Each plot is an SVG with a positive-sized <svg> root, inline in report.html (its markup
+    itself), holding the given texts (axis labels, legend entries); no PNG, no <img>."""
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert "<img" not in page and not list(out.glob("*.png"))
+    roots = {}
+    for name, texts in expected.items():
+        markup = (out / name).read_text(encoding="utf-8")
+        root = ET.fromstring(markup)
+        assert root.tag == SVG + "svg" and float(root.get("width")) > 100 and float(root.get("height")) > 100, name
+        assert markup in page, name
+        text = _text(root)
+        for t in texts:
+            assert t in text, (name, t)
+        roots[name] = root
+    return roots
+
+
 def _object_points(ids, cols: int, square: float) -> np.ndarray:
     ids = ids.astype(int)
     return np.column_stack([(ids % cols) * square, (ids // cols) * square, np.zeros(len(ids))])
@@ -53,6 +94,7 @@ def test_real_pinhole_images_agree_with_opencv_on_the_same_corners(tmp_path):
                      "--set", "target.square_m=0.05", "--set", "camera.k3=true", "--set", "report.plots=false",
                      "--set", "solver.compare_opencv=false")
     assert code == 0
+    assert not list(out.glob("*.svg")) and not list(out.glob("*.png")) and not (out / "report.html").exists()
     cam = yaml.safe_load((out / "calibration.yaml").read_text())["camera"]
     assert cam["images_used"] == 22 and cam["images_rejected"] == 0
     views = _corners(out)
@@ -92,8 +134,33 @@ def test_real_fisheye_images_agree_with_opencv_and_the_published_calibration(tmp
     assert cal["rms_px"] <= rms * 1.001
     published = yaml.safe_load((FISHEYE / "ost.yaml").read_text())["camera_matrix"]["data"]
     np.testing.assert_allclose(ours[:4], [published[0], published[4], published[2], published[5]], atol=1.5)
-    for name in ("report.html", "coverage.png", "residual_vectors.png", "undistorted.png", "reprojection_per_image.png"):
+    for name in ("report.html", *PLOTS):
         assert (out / name).stat().st_size > 1000
+    roots = _check_plots(out, {
+        "reprojection_per_image.svg": ["image (in time order) [index]", "reprojection RMS [px]", "cam0 used",
+                                       "overall RMS", f"({cal['rms_px']:.3f} px)", "Reprojection error per image"],
+        "coverage.svg": ["u [px]", "v [px]", "corners per cell", "cam0: target corners over the image (1152 corners)"],
+        "residual_vectors.svg": ["u [px]", "v [px]", "|residual| [px]", "cam0: residuals (model − measured)", "arrows"],
+        "undistorted.svg": ["u [px]", "v [px]", "cam0: as recorded", "cam0: undistorted with the calibration (equidistant)"],
+    })
+    # the x tick labels (centred numbers) are whole image indices; no rejected image, no "rejected" entry
+    per_image = roots["reprojection_per_image.svg"]
+    xticks = [t for t in per_image.iter(SVG + "text") if t.get("text-anchor") == "middle"
+              and re.fullmatch(r"[\d.−]+", "".join(t.itertext()))]
+    assert len(xticks) >= 4 and all(re.fullmatch(r"\d+", "".join(t.itertext())) for t in xticks)
+    assert "rejected" not in _text(per_image)
+    # the heat map: one embedded PNG shown at the image's aspect (800 x 503), its pixels the ones shown
+    (shown_w, shown_h, heat), = [r for r in _rasters(roots["coverage.svg"]) if r[0] > 100]
+    assert shown_w / shown_h == pytest.approx(800 / 503, rel=0.01)
+    assert heat.shape[:2] == (round(shown_h), round(shown_w)) and heat.ndim == 3
+    assert len(np.unique(heat.reshape(-1, 3), axis=0)) > 5  # coloured cells, not one colour
+    # the camera image, as recorded and undistorted: grayscale, downscaled from 800 x 503 to what is shown
+    images = _rasters(roots["undistorted.svg"])
+    assert len(images) == 2
+    for w, h, pixels in images:
+        assert pixels.ndim == 2 and 200 < pixels.shape[1] <= 800 and pixels.shape[1] <= round(w) + 1
+        assert w / h == pytest.approx(800 / 503, rel=0.01) and pixels.shape[1] / pixels.shape[0] == pytest.approx(800 / 503, rel=0.02)
+        assert pixels.std() > 20  # a picture, not a blank
     # the exports, read back by OpenCV and by calibgraph's Kalibr and ROS readers
     fs = cv2.FileStorage(str(out / "cam0_opencv.yaml"), cv2.FILE_STORAGE_READ)
     np.testing.assert_allclose(fs.getNode("camera_matrix").mat()[0, 0], cal["fx"], rtol=1e-9)

@@ -53,11 +53,40 @@ def room_run(tmp_path_factory):
     return code, out, yaml.safe_load((sim / "truth.yaml").read_text())
 
 
+def test_sfm_map_is_an_svg_to_scale_with_units_and_legend():
+    """sfm_map.svg: the points and camera centres from above (x-z) on equal-aspect axes, labelled
+    with units, the legend beside the axes; the points thinned to at most about 5000."""
+    import xml.etree.ElementTree as ET
+    from types import SimpleNamespace
+
+    from calibgraph.pipelines.stages.camera_sfm import SfmCamera, figure_sfm_map
+
+    rng = np.random.default_rng(0)
+    points = rng.uniform([-150, -5, -30], [90, 5, 180], (12000, 3))
+    centres = np.column_stack([np.linspace(-2, 2, 41), np.zeros(41), np.linspace(-6, 5, 41)])
+    result = SimpleNamespace(points=points, c_w=centres, registered=41, tried=41)
+    fig = figure_sfm_map([SfmCamera("cam0", result, "start")])
+    (ax,) = fig.axes
+    assert ax.equal and ax.xlabel == "x [SfM units, arbitrary scale]" and ax.ylabel == "z [SfM units]"
+    (x0, x1), (y0, y1) = ax.limits()
+    assert (x1 - x0) / ax.box[2] == pytest.approx((y1 - y0) / ax.box[3])  # to scale
+    assert len(ax.series[0].x) <= 6000
+    lx = ax.legend_box()
+    assert lx[0] > ax.box[0] + ax.box[2] and lx[0] + lx[2] <= fig.width  # beside the axes, inside the figure
+    root = ET.fromstring(fig.svg())
+    assert root.tag == "{http://www.w3.org/2000/svg}svg" and float(root.get("width")) > 100
+    text = " ".join("".join(t.itertext()) for t in root.iter("{http://www.w3.org/2000/svg}text"))
+    for t in ("x [SfM units, arbitrary scale]", "z [SfM units]", "points", "camera centres",
+              "cam0: 41 of 41 images, 12000 points"):
+        assert t in text
+
+
 def test_room_session_recovers_the_intrinsics(room_run):
     """41 rendered frames of a textured room, no target, the start fx = fy = 1.2 x 640 (25 % off):
     fx, fy within 1 % and cx, cy within 3 px of the truth, and within 5 of their own sigmas."""
     code, out, truth = room_run
     assert code == 0
+    assert not list(out.glob("*.svg")) and not list(out.glob("*.png")) and not (out / "report.html").exists()
     cam = yaml.safe_load((out / "calibration.yaml").read_text())["camera"]
     k = truth["cameras"][0]["intrinsics"]
     assert cam["method"] == "sfm" and cam["model"] == "radtan"

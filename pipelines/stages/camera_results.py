@@ -1,19 +1,24 @@
 """The camera pipeline's files: ``calibration.yaml`` (``camera:``, and ``cameras:`` for a rig), the
-exports users load (OpenCV YAML, ROS camera_info, Kalibr camchain), and the report."""
+exports users load (OpenCV YAML, ROS camera_info, Kalibr camchain), and the report: SVG plots drawn
+by :mod:`calibgraph.svgplot` (``reprojection_per_image.svg``, ``coverage.svg``,
+``residual_vectors.svg``, ``undistorted.svg``), shown inline in ``report.html``."""
 
 from __future__ import annotations
 
 import html
 import logging
+from pathlib import Path
 
 import cv2
 import gtsam
 import numpy as np
 
+from calibgraph import svgplot
 from calibgraph.pipelines.base import Context, ReportSection
 from calibgraph.pipelines.stages.camera_calibration import CameraResult
-from calibgraph.pipelines.stages.report import plt, write_html
+from calibgraph.pipelines.stages.report import write_html
 from calibgraph.pipelines.stages.results import mat, vec, write_calibration
+from calibgraph.svgplot import Figure
 from calibgraph.vision.calibration_files import (CameraCalibration, write_kalibr_camchain, write_opencv_yaml,
                                                  write_ros_camera_info)
 
@@ -110,68 +115,137 @@ def write_corners(path, cal, det) -> None:
 
 
 # -- report --------------------------------------------------------------------------------------
+# The plots are SVGs drawn by calibgraph.svgplot (as the IMU, flight, GNSS and noise reports'): each
+# figure_* function returns the Figure, written as NAME.svg beside report.html and shown inline in it.
+# The camera images and the coverage heat map are embedded PNGs (svgplot's Axes.image), resampled
+# to the pixels they are shown at; the image panels are at the image's aspect ratio.
+
+PANEL = 480  # px: the width of an image panel (its height follows the image's aspect ratio)
 
 
-def _per_image(path, cal, det) -> None:
-    fig, ax = plt.subplots(figsize=(10, 3.8))
+def _image_axes(fig: Figure, left: float, top: float, w: int, h: int, width: float = PANEL,
+                edges: tuple[float, float] = (0.0, 0.0)) -> svgplot.Axes:
+    """An axes ``width`` px wide at the image's aspect ratio, u right and v down in pixels, the
+    limits the image's (``edges``: where its first and last pixel's edges are, less 0 and w)."""
+    ax = fig.add_axes(left, top, width, width * h / w)
+    ax.x.fixed = (edges[0], w + edges[1])
+    ax.y.fixed = (edges[0], h + edges[1])
+    ax.y.invert = True
+    ax.equal = True
+    ax.xlabel, ax.ylabel = "u [px]", "v [px]"
+    return ax
+
+
+def _panels(n: int, w: int, h: int, legend: float, name: str) -> tuple[Figure, list[svgplot.Axes]]:
+    """``n`` image panels side by side, each with room for its legend (``legend`` px) on its right."""
+    left, gap, top = 70.0, 12.0 + legend + 70.0, 45.0
+    height = PANEL * h / w
+    fig = Figure(int(left + n * PANEL + (n - 1) * gap + 12 + legend + 10), int(top + height + 60), name)
+    return fig, [_image_axes(fig, left + c * (PANEL + gap), top, w, h) for c in range(n)]
+
+
+def per_image_rms(cal, c: int) -> tuple[list[int], np.ndarray]:
+    """Camera ``c``'s views (indices into cal.views, in time order) and each one's RMS [px] (NaN: not used)."""
+    idx = [i for i, v in enumerate(cal.views) if v.camera == c]
+    rms = [np.sqrt(np.mean(np.sum(cal.residuals[i] ** 2, axis=1))) if len(cal.residuals[i]) else np.nan for i in idx]
+    return idx, np.asarray(rms, float)
+
+
+def figure_reprojection_per_image(cal, det) -> Figure:
+    """Each image's reprojection RMS, per camera side by side; rejected images crossed at zero."""
+    n = len(det.names)
+    fig = Figure(1100, 420, "reprojection_per_image")
+    ((ax,),) = fig.grid(right=180, left=85)
+    width = 0.8 / n
     for c, name in enumerate(det.names):
-        idx = [i for i, v in enumerate(cal.views) if v.camera == c]
-        rms = [np.sqrt(np.mean(np.sum(cal.residuals[i] ** 2, axis=1))) if len(cal.residuals[i]) else np.nan for i in idx]
-        x = np.arange(len(idx)) + 0.4 * c / max(1, len(det.names))
+        idx, rms = per_image_rms(cal, c)
+        x = np.arange(len(idx)) + (c - (n - 1) / 2) * width
         used = np.isfinite(rms)
-        ax.bar(x[used], np.asarray(rms)[used], width=0.8 / len(det.names), label=f"{name} used")
+        ax.bars(x[used], rms[used], width=width, color=svgplot.COLORS[(2 + c) % len(svgplot.COLORS)],
+                label=f"{name} used")
         rejected = [k for k, i in enumerate(idx) if i in cal.rejected_reason]
         if rejected:
-            ax.plot(x[rejected], np.zeros(len(rejected)), "x", color="#d62728", ms=8, label=f"{name} rejected")
-    ax.axhline(cal.cameras[0].rms_px, color="k", lw=0.8, ls="--", label="overall RMS")
-    ax.set_xlabel("image (in time order)")
-    ax.set_ylabel("reprojection RMS [px]")
-    ax.set_title("Reprojection error per image")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+            ax.dots(x[rejected], np.zeros(len(rejected)), color=svgplot.COLORS[0], size=9, marker="x",
+                    label=f"{name} rejected")
+    ax.hline(cal.cameras[0].rms_px, color=svgplot.TEXT, width=0.8, style="--",
+             label=f"overall RMS\n({cal.cameras[0].rms_px:.3f} px)")
+    ax.x.integer = True
+    ax.xlabel = "image (in time order) [index]"
+    ax.ylabel = "reprojection RMS [px]"
+    ax.title = "Reprojection error per image"
+    ax.legend = True
+    return fig
 
 
-def _coverage(path, cal, det) -> None:
-    n = len(det.names)
-    fig, axes = plt.subplots(1, n, figsize=(6.2 * n, 4.6), squeeze=False)
-    for c, ax in enumerate(axes[0]):
+def coverage_grid(det, c: int) -> tuple[np.ndarray, int]:
+    """Camera ``c``'s detected target corners counted over a 16 x 10 grid of the image (rows: v), and their number."""
+    w, h = det.sizes[c]
+    pts = np.concatenate([v.pixels for v in det.views if v.camera == c] or [np.zeros((0, 2))])
+    grid, _, _ = np.histogram2d(pts[:, 0], pts[:, 1], bins=(16, 10), range=((0, w), (0, h)))
+    return grid.T, len(pts)
+
+
+def figure_coverage(cal, det) -> Figure:
+    """Per camera, a heat map of the detected target corners per cell of the image."""
+    w, h = det.sizes[0]
+    fig, axes = _panels(len(det.names), w, h, 120, "coverage")
+    for c, ax in enumerate(axes):
         w, h = det.sizes[c]
-        pts = np.concatenate([v.pixels for v in det.views if v.camera == c] or [np.zeros((0, 2))])
-        grid, _, _ = np.histogram2d(pts[:, 0], pts[:, 1], bins=(16, 10), range=((0, w), (0, h)))
-        im = ax.imshow(grid.T, extent=(0, w, h, 0), cmap="viridis", interpolation="nearest")
-        ax.set_title(f"{det.names[c]}: target corners over the image ({len(pts)} corners)")
-        ax.set_xlabel("u [px]")
-        ax.set_ylabel("v [px]")
-        fig.colorbar(im, ax=ax, label="corners per cell")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        grid, count = coverage_grid(det, c)
+        top = max(int(grid.max()), 1)
+        ax.image(grid, (0, w, 0, h), vmin=0, vmax=top, nearest=True)
+        ax.colorbar(0, top, "corners per cell", integer=True, height=min(180.0, ax.box[3] - 30))
+        ax.title = f"{det.names[c]}: target corners over the image ({count} corners)"
+        ax.legend = True
+    return fig
 
 
-def _vectors(path, cal, det) -> None:
-    n = len(det.names)
-    fig, axes = plt.subplots(1, n, figsize=(6.2 * n, 4.6), squeeze=False)
-    for c, ax in enumerate(axes[0]):
+def figure_residual_vectors(cal, det) -> Figure:
+    """Per camera, each used corner's residual (model − measured) as an arrow from the measured
+    corner, scaled so that the 95th percentile is 4 % of the image width, coloured by its length."""
+    w, h = det.sizes[0]
+    fig, axes = _panels(len(det.names), w, h, 150, "residual_vectors")
+    for c, ax in enumerate(axes):
         w, h = det.sizes[c]
+        ax.legend = True
         idx = [i for i, v in enumerate(cal.views) if v.camera == c and len(cal.residuals[i])]
         if not idx:
+            ax.title = f"{det.names[c]}: no image used"
+            ax.note("no residuals")
             continue
         pts = np.concatenate([cal.views[i].pixels for i in idx])
         res = np.concatenate([cal.residuals[i] for i in idx])
         norm = np.linalg.norm(res, axis=1)
         scale = 0.04 * w / max(float(np.percentile(norm, 95)), 1e-6)
-        q = ax.quiver(pts[:, 0], pts[:, 1], res[:, 0] * scale, -res[:, 1] * scale, norm, angles="xy",
-                      scale_units="xy", scale=1, cmap="plasma", width=0.002)
-        ax.set_xlim(0, w)
-        ax.set_ylim(h, 0)
-        ax.set_aspect("equal")
-        ax.set_title(f"{det.names[c]}: residuals (model − measured), ×{scale:.0f}")
-        fig.colorbar(q, ax=ax, label="|residual| [px]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        tip = pts + res * scale
+        per_px = w / ax.box[2]  # data units (px of the image) per figure pixel
+        length = norm * scale
+        head = np.minimum(0.35 * length, 4.0 * per_px)
+        unit = res / np.maximum(norm, 1e-12)[:, None]
+        normal = np.column_stack([-unit[:, 1], unit[:, 0]])
+        left = tip - unit * head[:, None] + normal * (0.5 * head)[:, None]
+        right = tip - unit * head[:, None] - normal * (0.5 * head)[:, None]
+        has_head = length > 3.0 * per_px
+        lo, hi = float(norm.min()), float(norm.max())
+        bins = 10
+        k = np.minimum(((norm - lo) / (hi - lo) * bins).astype(int), bins - 1) if hi > lo else np.zeros(len(norm), int)
+        colors = svgplot.sequential((np.arange(bins) + 0.5) / bins)
+        gap = np.full((1, 2), np.nan)
+        for b in range(bins):
+            sel = np.flatnonzero(k == b)
+            if not len(sel):
+                continue
+            pieces = []
+            for j in sel.tolist():
+                pieces += [pts[j : j + 1], tip[j : j + 1], gap]
+                if has_head[j]:
+                    pieces += [left[j : j + 1], tip[j : j + 1], right[j : j + 1], gap]
+            xy = np.concatenate(pieces)
+            ax.line(xy[:, 0], xy[:, 1], color=colors[b], width=1.0)
+        ax.colorbar(lo, hi, "|residual| [px]", height=min(180.0, ax.box[3] - 70))
+        ax.note(f"arrows: residual × {scale:.0f},\nfrom the measured\ncorner")
+        ax.title = f"{det.names[c]}: residuals (model − measured), ×{scale:.0f}"
+    return fig
 
 
 def undistort_maps(camera, width: int, height: int):
@@ -184,34 +258,52 @@ def undistort_maps(camera, width: int, height: int):
     return uv[:, 0].reshape(height, width).astype(np.float32), uv[:, 1].reshape(height, width).astype(np.float32)
 
 
-def _undistorted(path, cal, det) -> None:
+def figure_undistorted(cal, det) -> Figure:
+    """Per camera, its sample image as recorded and undistorted (a pinhole view with the
+    calibrated fx, fy, cx, cy), grayscale, side by side at the image's aspect ratio."""
     n = len(det.names)
-    fig, axes = plt.subplots(n, 2, figsize=(12, 4.6 * n), squeeze=False)
+    w0, h0 = det.sizes[0]
+    width, left, gap, top, row_gap = 470.0, 70.0, 85.0, 40.0, 95.0
+    height = width * h0 / w0
+    fig = Figure(int(left + 2 * width + gap + 20), int(top + n * height + (n - 1) * row_gap + 60), "undistorted")
     for c in range(n):
         image = det.sample_image.get(c)
+        y = top + c * (height + row_gap)
+        w, h = det.sizes[c]
         if image is None:
             continue
+        if image.ndim == 3:
+            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        image = np.asarray(image)
+        if image.dtype != np.uint8:
+            image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+        h, w = image.shape[:2]
         cam = cal.cameras[c].model
-        mx, my = undistort_maps(cam, image.shape[1], image.shape[0])
+        mx, my = undistort_maps(cam, w, h)
         flat = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderValue=0)
-        axes[c, 0].imshow(image, cmap="gray")
-        axes[c, 0].set_title(f"{det.names[c]}: as recorded")
-        axes[c, 1].imshow(flat, cmap="gray")
-        axes[c, 1].set_title(f"{det.names[c]}: undistorted with the calibration ({cam.model})")
-        for ax in axes[c]:
-            ax.set_axis_off()
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+        for k, (picture, title) in enumerate(((image, f"{det.names[c]}: as recorded"),
+                                              (flat, f"{det.names[c]}: undistorted with the calibration ({cam.model})"))):
+            ax = _image_axes(fig, left + k * (width + gap), y, w, h, width, edges=(-0.5, -0.5))
+            ax.image(picture, (-0.5, w - 0.5, -0.5, h - 0.5))
+            ax.title = title
+    return fig
 
 
-def report(ctx: Context) -> None:
+def _save(fig: Figure, out: Path, figures: dict[str, Figure] | None) -> None:
+    """``NAME.svg`` (NAME the figure's), and the figure into ``figures`` under that file name."""
+    fig.save(out / f"{fig.name}.svg")
+    if figures is not None:
+        figures[f"{fig.name}.svg"] = fig
+
+
+def report(ctx: Context, figures: dict[str, Figure] | None = None) -> None:
+    """The plots (SVG) and ``report.html`` into ``ctx.out``; the figures also into ``figures`` by
+    file name, for a caller that reads them back."""
     cal = ctx.results["camera_calibration"]
     det = ctx.results["camera_detections"]
-    _per_image(ctx.out / "reprojection_per_image.png", cal, det)
-    _coverage(ctx.out / "coverage.png", cal, det)
-    _vectors(ctx.out / "residual_vectors.png", cal, det)
-    _undistorted(ctx.out / "undistorted.png", cal, det)
+    out = Path(ctx.out)
+    for figure in (figure_reprojection_per_image, figure_coverage, figure_residual_vectors, figure_undistorted):
+        _save(figure(cal, det), out, figures)
     rows = ""
     for cam in cal.cameras:
         for name, value, sigma in zip(cam.names, cam.model.intrinsics, cam.sigma):
@@ -221,10 +313,10 @@ def report(ctx: Context) -> None:
     info = "".join(f"<p>{html.escape(c.name)}: RMS {c.rms_px:.3f} px over {len(c.views_used)} images, "
                    f"{len(c.views_rejected)} rejected</p>" for c in cal.cameras)
     sections = [
-        ReportSection("Intrinsics", table + info, [("reprojection_per_image.png", "Reprojection RMS per image"),
-                                                   ("residual_vectors.png", "Residual vectors over the image")]),
+        ReportSection("Intrinsics", table + info, [("reprojection_per_image.svg", "Reprojection RMS per image"),
+                                                   ("residual_vectors.svg", "Residual vectors over the image")]),
         ReportSection("Coverage", "<p>Corners near the image edges determine the distortion; empty cells are "
-                      "where the calibration is extrapolated.</p>", [("coverage.png", "Target corners per image cell")]),
-        ReportSection("Undistortion", "", [("undistorted.png", "One image, as recorded and undistorted")]),
+                      "where the calibration is extrapolated.</p>", [("coverage.svg", "Target corners per image cell")]),
+        ReportSection("Undistortion", "", [("undistorted.svg", "One image, as recorded and undistorted")]),
     ]
     write_html(ctx.out / "report.html", "calibgraph camera calibration", ctx.results["calibration"], sections)

@@ -162,24 +162,37 @@ def write(ctx: Context, frames: str) -> None:
         write_poses(ctx.out / f"{c.name}_sfm_poses.csv", c.result)
 
 
-def report(ctx: Context) -> None:
-    from calibgraph.pipelines.stages.report import plt, write_html
+def figure_sfm_map(cams: list[SfmCamera]):
+    """Per camera, the reconstruction from above: the scene points (at most about 5000) and the
+    camera centres in the SfM frame's x-z plane, to scale (SVG, :mod:`calibgraph.svgplot`)."""
+    from calibgraph import svgplot
 
-    cams: list[SfmCamera] = ctx.results["camera_sfm"]
-    fig, axes = plt.subplots(1, len(cams), figsize=(6.4 * len(cams), 5.2), squeeze=False)
-    for ax, c in zip(axes[0], cams):
+    n = len(cams)
+    fig = svgplot.Figure(int(120 + 700 * n), 580, "sfm_map")
+    axes = fig.grid(1, n, left=85, right=170, top=45, bottom=60, wspace=250)[0]
+    for ax, c in zip(axes, cams):
         r = c.result
         pts = r.points[:: max(1, len(r.points) // 5000)]
-        ax.plot(pts[:, 0], pts[:, 2], ".", ms=1, color="0.6", label="points")
-        ax.plot(r.c_w[:, 0], r.c_w[:, 2], "-o", ms=3, color="#d62728", label="camera centres")
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (SfM frame, arbitrary scale)")
-        ax.set_ylabel("z")
-        ax.set_title(f"{c.name}: {r.registered} of {r.tried} images, {len(r.points)} points")
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(ctx.out / "sfm_map.png", dpi=100)
-    plt.close(fig)
+        ax.dots(pts[:, 0], pts[:, 2], size=2, color="#999999", label="points")
+        ax.line(r.c_w[:, 0], r.c_w[:, 2], color=svgplot.COLORS[0], width=1.2, path=True, label="camera centres")
+        ax.dots(r.c_w[:, 0], r.c_w[:, 2], size=5, color=svgplot.COLORS[0])
+        ax.equal = True
+        ax.xlabel = "x [SfM units, arbitrary scale]"
+        ax.ylabel = "z [SfM units]"
+        ax.title = f"{c.name}: {r.registered} of {r.tried} images, {len(r.points)} points"
+        ax.legend = True
+    return fig
+
+
+def report(ctx: Context, figures: dict | None = None) -> None:
+    """``sfm_map.svg`` and ``report.html`` into ``ctx.out``; the figure also into ``figures``."""
+    from calibgraph.pipelines.stages.report import write_html
+
+    cams: list[SfmCamera] = ctx.results["camera_sfm"]
+    fig = figure_sfm_map(cams)
+    fig.save(Path(ctx.out) / "sfm_map.svg")
+    if figures is not None:
+        figures["sfm_map.svg"] = fig
     rows = ""
     for c in cams:
         sig = np.sqrt(np.diag(c.result.covariance)) if c.result.covariance is not None else [None] * 99
@@ -189,7 +202,7 @@ def report(ctx: Context) -> None:
     table = f"<table><tr><th>camera</th><th>parameter</th><th>value</th><th>1-sigma</th></tr>{rows}</table>"
     notes = "".join(f"<p>{html.escape(c.name)}: {html.escape(n)}</p>" for c in cams for n in c.result.notes)
     sections = [ReportSection("Intrinsics by structure from motion", table + notes,
-                              [("sfm_map.png", "The reconstruction seen from above")])]
+                              [("sfm_map.svg", "The reconstruction seen from above")])]
     write_html(ctx.out / "report.html", "calibgraph camera calibration (structure from motion)",
                ctx.results["calibration"], sections)
 
