@@ -8,9 +8,10 @@ before and after on one scale, legends beside the axes, units on every axis, who
 for counts, the faces the poses covered. Long series are cut to the axes' pixel columns when
 drawn (see ``svgplot.envelope`` and ``svgplot.thin_points``).
 
-The flight, GNSS and noise reports draw SVG too (:mod:`.flight_report`, :mod:`.gnss_results`,
-:mod:`.noise_results`). The camera and camera–IMU reports still draw PNGs with matplotlib:
-``plt`` imports it on first use, and ``write_html`` embeds both kinds of plot."""
+Every pipeline's report draws SVG this way (:mod:`.flight_report`, :mod:`.gnss_results`,
+:mod:`.noise_results`, :mod:`.camera_results`, :mod:`.camera_imu_results`); ``write_html``
+inlines them (and would still embed a PNG). Only ``calibgraph check camera`` draws its
+``check.png`` with matplotlib."""
 
 from __future__ import annotations
 
@@ -29,21 +30,6 @@ COLORS = svgplot.COLORS[:3]  # x, y, z
 GREY = "#8c8c8c"
 ORANGE = svgplot.COLORS[3]
 
-
-class _LazyPyplot:
-    """matplotlib.pyplot, imported (with the Agg backend) on first use: a run without plots,
-    and every other command, starts without paying for it."""
-
-    def __getattr__(self, name):
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot
-
-        return getattr(matplotlib.pyplot, name)
-
-
-plt = _LazyPyplot()
 
 
 def _accel_units(stream: Stream, result) -> str:
