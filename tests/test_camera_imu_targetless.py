@@ -24,6 +24,7 @@ from calibgraph.pipelines.stages import camera_imu_rotation as rot
 from calibgraph.pipelines.stages.camera_imu_data import ImuData
 from calibgraph.simulation.camera import CameraSimulateConfig, simulate_camera, simulate_camera_from_config
 from calibgraph.vision.calibration_files import read_calibrations
+from helpers import check_no_plots, check_report_svgs  # noqa: E402 (tests/ is on the path)
 
 ATTITUDE_SIGMA_DEG = 0.05
 EUROC = Path(__file__).parent / "data" / "euroc_micro" / "mav0"
@@ -42,43 +43,6 @@ def _session(seed: int, offset: float, duration: float = 6.0):
     imu = ImuData(s.imu_t, s.accel, s.gyro, cfg.gravity, i.accel_noise_density, i.gyro_noise_density,
                   i.accel_random_walk, i.gyro_random_walk, "simulator", "none")
     return s, rot.Attitudes(t_cam, R_cw, np.arange(len(t_cam)), "truth + noise"), imu
-
-
-SVG_NS = "{http://www.w3.org/2000/svg}"
-
-
-def check_report_svgs(out: Path, expected: dict[str, tuple[str, ...]]) -> None:
-    """The report's plots: exactly the expected SVGs (no PNG), each XML with an <svg> root of a
-    positive size, inline in report.html (the file's markup itself), holding its axis labels,
-    title and legend text; no line drawn with more points than two per pixel column."""
-    import re
-    import xml.etree.ElementTree as ET
-
-    page = (out / "report.html").read_text(encoding="utf-8")
-    assert {p.name for p in out.glob("*.svg")} == set(expected) and not list(out.glob("*.png"))
-    assert page.count("<svg ") == len(expected) and "<img" not in page
-    for name, labels in expected.items():
-        markup = (out / name).read_text(encoding="utf-8")
-        root = ET.fromstring(markup)
-        assert root.tag == SVG_NS + "svg", (name, root.tag)
-        width, height = float(root.get("width")), float(root.get("height"))
-        assert 600 <= width <= 2000 and 300 <= height <= 1500, (name, width, height)
-        assert markup in page, name
-        texts = set()
-        for element in root.iter(SVG_NS + "text"):
-            lines = ["".join(span.itertext()) for span in element.iter(SVG_NS + "tspan")]
-            texts.update(lines)
-            texts.add(" ".join(lines))
-        for label in labels:
-            assert any(label in t for t in texts), (name, label)
-        for d in re.findall(r"<path d='(M[^']*)' stroke='#[0-9a-f]+' stroke-width", markup):
-            assert d.count(",") <= 2 * width + 50, (name, d.count(","))
-
-
-def check_no_plots(out: Path) -> None:
-    """``report.plots=false``: the results, but no plot file and no report.html."""
-    assert (out / "calibration.yaml").is_file()
-    assert not list(out.glob("*.svg")) and not list(out.glob("*.png")) and not (out / "report.html").exists()
 
 
 def _config(**targetless) -> CameraImuConfig:

@@ -16,7 +16,7 @@ import numpy as np
 from calibgraph import svgplot
 from calibgraph.pipelines.base import Context, ReportSection
 from calibgraph.pipelines.stages.camera_calibration import CameraResult
-from calibgraph.pipelines.stages.report import write_html
+from calibgraph.pipelines.stages.report import save_figure, write_html
 from calibgraph.pipelines.stages.results import mat, vec, write_calibration
 from calibgraph.svgplot import Figure
 from calibgraph.vision.calibration_files import (CameraCalibration, write_kalibr_camchain, write_opencv_yaml,
@@ -289,13 +289,6 @@ def figure_undistorted(cal, det) -> Figure:
     return fig
 
 
-def _save(fig: Figure, out: Path, figures: dict[str, Figure] | None) -> None:
-    """``NAME.svg`` (NAME the figure's), and the figure into ``figures`` under that file name."""
-    fig.save(out / f"{fig.name}.svg")
-    if figures is not None:
-        figures[f"{fig.name}.svg"] = fig
-
-
 def report(ctx: Context, figures: dict[str, Figure] | None = None) -> None:
     """The plots (SVG) and ``report.html`` into ``ctx.out``; the figures also into ``figures`` by
     file name, for a caller that reads them back."""
@@ -303,7 +296,7 @@ def report(ctx: Context, figures: dict[str, Figure] | None = None) -> None:
     det = ctx.results["camera_detections"]
     out = Path(ctx.out)
     for figure in (figure_reprojection_per_image, figure_coverage, figure_residual_vectors, figure_undistorted):
-        _save(figure(cal, det), out, figures)
+        save_figure(figure(cal, det), out, figures)
     rows = ""
     for cam in cal.cameras:
         for name, value, sigma in zip(cam.names, cam.model.intrinsics, cam.sigma):

@@ -22,7 +22,7 @@ import numpy as np
 from calibgraph import svgplot
 from calibgraph.pipelines.base import Context, ReportSection
 from calibgraph.pipelines.stages import flight_results
-from calibgraph.pipelines.stages.report import COLORS, html_table, write_html
+from calibgraph.pipelines.stages.report import COLORS, html_table, save_figure, write_html
 from calibgraph.svgplot import Axes, Figure
 
 OUTLIER_CHI2 = 16.27  # chi-square, 3 dof, 0.999 (as flight_results counts them)
@@ -671,13 +671,6 @@ def parameters_html(f: dict, notes: list[str]) -> str:
 # -- the report ------------------------------------------------------------------------------------
 
 
-def _save(fig: Figure, out: Path, figures: dict[str, Figure] | None) -> None:
-    """``NAME.svg`` (NAME the figure's), and the figure into ``figures`` under that file name."""
-    fig.save(out / f"{fig.name}.svg")
-    if figures is not None:
-        figures[f"{fig.name}.svg"] = fig
-
-
 def sections(out: Path, ctx: Context, figures: dict[str, Figure] | None = None) -> list[ReportSection]:
     """The report's sections, their figures written into ``out`` as SVGs (and put into ``figures``
     by file name, for a caller that reads them back)."""
@@ -689,14 +682,14 @@ def sections(out: Path, ctx: Context, figures: dict[str, Figure] | None = None) 
     t0 = _time_origin(st.t[0])
     n_out = int((res["chi2"] > OUTLIER_CHI2).sum())
 
-    _save(figure_track(st, data, res, ref), out, figures)
+    save_figure(figure_track(st, data, res, ref), out, figures)
     track_caption = ("North over east: the estimated track (the IMU's position at each keyframe) over the GPS "
                      f"fixes; {n_out} outliers (χ² > {OUTLIER_CHI2:g}) crossed"
                      + ("; the autopilot's own track, moved by its mean offset to ours "
                         f"({', '.join(f'{x:+.2f}' for x in ref[2])} m NED)" if ref is not None else ""))
-    _save(figure_altitude(st, data, start, ref), out, figures)
-    _save(figure_biases(st, start), out, figures)
-    _save(figure_gps_residuals(data, res, t0), out, figures)
+    save_figure(figure_altitude(st, data, start, ref), out, figures)
+    save_figure(figure_biases(st, start), out, figures)
+    save_figure(figure_gps_residuals(data, res, t0), out, figures)
     g = f["gps"]
     share = 100.0 * n_out / max(len(res["chi2"]), 1)
     status = (f"<p>{f['duration_s']:.1f} s of flight, {f['keyframes']} keyframes, {g['fixes']} GPS fixes; the solve "
@@ -735,7 +728,7 @@ def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict,
     sections: list[ReportSection] = []
     series = height_series(sol, st)
     if series:
-        _save(figure_heights(st, series, start), out, figures)
+        save_figure(figure_heights(st, series, start), out, figures)
         names = ", ".join(SENSOR_NAMES[s["name"]] for s in series)
         streams = "; ".join(f"{SENSOR_NAMES[s['name']]} <code>{html.escape(str(s['stream']))}</code>" for s in series)
         sections.append(ReportSection("Height sensors", f"<p>Streams: {streams}.</p>", [(
@@ -754,7 +747,7 @@ def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict,
                 if p is not None and len(p[0]):
                     points[group] = p
         if points:
-            _save(figure_agreement(points, f["height_agreement"]), out, figures)
+            save_figure(figure_agreement(points, f["height_agreement"]), out, figures)
             sections[-1].images.append((
                 "flight_height_agreement.svg",
                 "The barometer's height (its bias removed) against each range sensor's height above the ground at "
@@ -765,7 +758,7 @@ def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict,
     if any(k in st.extra for k in ("baro_bias", "bmx", "ground_z")):
         fig, panels = figure_aiding_biases(sol, st, start, baro_minus_gps(sol, data, st, res_gps, gps_offset),
                                            mag_units)
-        _save(fig, out, figures)
+        save_figure(fig, out, figures)
         what = {"baro": "the barometer's bias (barometer height = −p_z + bias) beside the barometer − GPS height "
                         "at each GPS fix, the bias as the GPS alone sees it with the GPS's own vertical error",
                 "mag": "the magnetometer's in-flight hard iron (magnetometer frame)",
@@ -777,7 +770,7 @@ def aiding_report(out: Path, sol, data, st, start, f: dict, res_gps: dict,
         res = flight_results.batch_residuals(sol, "mag", 3)
         if res:
             units = f["mag"]["units"]
-            _save(figure_mag_residuals(st, res, _sensor_offset(sol, "mag"), units), out, figures)
+            save_figure(figure_mag_residuals(st, res, _sensor_offset(sol, "mag"), units), out, figures)
             m = f["mag"]
             sections.append(ReportSection("Magnetometer", "", [(
                 "flight_mag_residuals.svg",

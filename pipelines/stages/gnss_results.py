@@ -21,7 +21,7 @@ from calibgraph import svgplot
 from calibgraph.gnss import corrections
 from calibgraph.gnss.observations import SYSTEM_NAMES
 from calibgraph.pipelines.base import Context, ReportSection
-from calibgraph.pipelines.stages.report import write_html
+from calibgraph.pipelines.stages.report import save_figure, write_html
 from calibgraph.pipelines.stages.results import vec, write_calibration
 from calibgraph.pipelines.stages.gnss_solution import gps_date
 from calibgraph.svgplot import Figure
@@ -315,13 +315,6 @@ def figure_scatter(ctx: Context, gnss: dict) -> Figure:
     return fig
 
 
-def _save(fig: Figure, out: Path, figures: dict[str, Figure] | None) -> None:
-    """``NAME.svg`` (NAME the figure's), and the figure into ``figures`` under that file name."""
-    fig.save(out / f"{fig.name}.svg")
-    if figures is not None:
-        figures[f"{fig.name}.svg"] = fig
-
-
 def report(ctx: Context, figures: dict[str, Figure] | None = None) -> None:
     """The plots (SVG) and ``report.html`` into ``ctx.out``; the figures also into ``figures`` by
     file name, for a caller that reads them back."""
@@ -330,10 +323,10 @@ def report(ctx: Context, figures: dict[str, Figure] | None = None) -> None:
     rows = sol.snapshot.rows
     residual = sol.smoothed.residual if sol.smoothed is not None else rows.residual
     out = Path(ctx.out)
-    _save(figure_skyplot(rows, sol.options.elevation_mask_deg), out, figures)
-    _save(figure_satellites_dop(sol.snapshot), out, figures)
-    _save(figure_residuals(rows, residual), out, figures)
-    _save(figure_scatter(ctx, gnss), out, figures)
+    save_figure(figure_skyplot(rows, sol.options.elevation_mask_deg), out, figures)
+    save_figure(figure_satellites_dop(sol.snapshot), out, figures)
+    save_figure(figure_residuals(rows, residual), out, figures)
+    save_figure(figure_scatter(ctx, gnss), out, figures)
     table = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>" for k, v in (
         ("mode", gnss["mode"] + (f" ({gnss['motion']})" if gnss["motion"] else "")),
         ("epochs solved", f"{gnss['epochs_solved']} of {gnss['epochs']}"),

@@ -277,6 +277,14 @@ def _figure(folder: Path, name: str, caption: str) -> str:
     return f"<figure>{image}<figcaption>{html.escape(caption)}</figcaption></figure>"
 
 
+def save_figure(fig: Figure, out: Path, figures: dict[str, Figure] | None = None) -> None:
+    """``NAME.svg`` (NAME the figure's) into ``out``, and the figure into ``figures`` under that file
+    name, for a caller (a test) that reads it back."""
+    fig.save(out / f"{fig.name}.svg")
+    if figures is not None:
+        figures[f"{fig.name}.svg"] = fig
+
+
 def write_html(path: Path, title: str, calibration: dict, sections: list[ReportSection]) -> None:
     """``report.html``: the sections' text and plots (PNGs by name, SVGs inline), the inputs."""
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
