@@ -1,8 +1,10 @@
-"""Shared test helpers: numerical derivatives, simulated sessions, the packaged paths."""
+"""Shared test helpers: numerical derivatives, simulated sessions, the packaged paths, the reports' SVG checks."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -48,6 +50,83 @@ NO_AIDING = [f"{name}.enabled=false" for name in ("baro", "range", "laser", "mag
 
 
 SVG_NS = "{http://www.w3.org/2000/svg}"
+UNIT = re.compile(r"\[[^\]]+\]")  # a unit in an axis label: "time [s] from t = ...", "north [m]"
+
+
+def svg_texts(path: Path) -> tuple[tuple[int, int], str]:
+    """Width and height of an SVG file, after checking it parses as XML with an <svg> root, and
+    all its text (each <text>'s lines joined by newlines, one <text> a line)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(path.read_text(encoding="utf-8"))
+    assert root.tag == f"{SVG_NS}svg", (path.name, root.tag)
+    width, height = int(root.get("width")), int(root.get("height"))
+    assert width > 0 and height > 0, (path.name, width, height)
+    texts = ["\n".join(span.text or "" for span in text.iter(f"{SVG_NS}tspan")) for text in root.iter(f"{SVG_NS}text")]
+    return (width, height), "\n".join(texts)
+
+
+def check_svg_files(out: Path, expected: Mapping[str, Sequence[str]], max_bytes: int) -> None:
+    """Every expected SVG written (2 kB to ``max_bytes``), well-formed, of a sensible size, holding
+    its text (``expected[name]``: axis labels, legend entries, titles), and inline in report.html
+    (the file's markup itself); no other SVG, no PNG, no <img>."""
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert page.count("<svg ") == len(expected) and "<img" not in page and not list(out.glob("*.png"))
+    assert {p.name for p in out.glob("*.svg")} == set(expected)
+    for name, labels in expected.items():
+        path = out / name
+        assert 2_000 < path.stat().st_size < max_bytes, (name, path.stat().st_size)
+        (width, height), text = svg_texts(path)
+        assert 600 <= width <= 2000 and 300 <= height <= 1500, (name, width, height)
+        assert path.read_text(encoding="utf-8") in page, name
+        for label in labels:
+            assert label in text, (name, label)
+
+
+def overlaps(a, b) -> bool:
+    """Whether two boxes (left, top, width, height) overlap."""
+    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
+
+
+def check_figure(name: str, fig) -> None:
+    """An :class:`calibgraph.svgplot.Figure`: units on every axis label drawn (a frameless axes'
+    in its one label; an x axis without tick labels, above another on the same time scale, has
+    none); each legend right of its axes, clear of every axes and every other legend, inside the
+    figure; no line drawn with more points than two per pixel column."""
+    legends = []
+    for ax in fig.axes:
+        if ax.frame:
+            assert UNIT.search(ax.ylabel), (name, ax.title, ax.ylabel)
+        if ax.show_xticks:
+            assert UNIT.search(ax.xlabel), (name, ax.title, ax.xlabel)
+        else:
+            assert not ax.xlabel and ax.x.shared, (name, ax.xlabel)
+        if ax.legend:
+            box = ax.legend_box()
+            assert ax.legend_entries() and box[0] >= ax.box[0] + ax.box[2], (name, box)
+            assert box[0] + box[2] <= fig.width and box[1] + box[3] <= fig.height, (name, box, fig.width)
+            assert not any(overlaps(box, other.box) for other in fig.axes), (name, box)
+            legends.append(box)
+    assert legends, name
+    for i, a in enumerate(legends):
+        for b in legends[i + 1:]:
+            assert not overlaps(a, b), (name, a, b)
+    for d in re.findall(r"<path d='(M[^']*)' stroke='#[0-9a-f]+' stroke-width", fig.svg()):
+        assert d.count(",") <= 2 * fig.width + 50, (name, d.count(","))
+
+
+def check_no_matplotlib(run_call: str, cwd: Path, drawn: Path) -> None:
+    """``run_call`` (a ``run(...)`` of calibgraph.runner, with ``InputSpec`` and ``Path`` in scope)
+    in a fresh interpreter leaves matplotlib unimported, and the report's plot ``drawn`` exists."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from pathlib import Path; from calibgraph.runner import InputSpec, run; "
+            f"{run_call}; print('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "False", done.stdout[-500:]
+    assert drawn.is_file()  # the report was drawn
 
 
 def check_report_svgs(out: Path, expected: dict[str, tuple[str, ...]]) -> None:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import html
 import re
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -21,10 +19,9 @@ import pytest
 from calibgraph import svgplot
 from calibgraph.runner import InputSpec, run
 from calibgraph.simulation.flight import simulate_flight_from_config
-from helpers import NO_AIDING
+from helpers import NO_AIDING, SVG_NS, check_figure, check_no_matplotlib, check_svg_files
 
 SETS = ["gps.sigma_h_m=0.15", "gps.sigma_v_m=0.3"]
-SVG_NS = "{http://www.w3.org/2000/svg}"
 EXPECTED = {"flight_track.svg", "flight_altitude.svg", "flight_biases.svg", "flight_gps_residuals.svg"}
 AIDING_SVG = {"flight_heights.svg", "flight_height_agreement.svg", "flight_aiding_biases.svg",
               "flight_mag_residuals.svg"}
@@ -49,7 +46,6 @@ FIGURE_TEXT = {
     "flight_mag_residuals.svg": ("x [mG]", "y [mG]", "z [mG]", "x: RMS", "probability density [1]",
                                  "N(0, 1) density: what the\nnoise model claims", "±3σ"),
 }
-UNIT = re.compile(r"\[[^\]]+\]")  # a unit in the label: "time [s] from t = ...", "north [m]"
 AIDING_TITLES = ("Height sensors", "Aiding sensor biases", "Magnetometer", "What each sensor told the graph")
 AIDING_IDS = ("id='information'", "id='height-agreement'")
 AIDING_ROWS = {  # a parameter-table row each sensor's section brings
@@ -99,17 +95,6 @@ def report(session, tmp_path_factory):
     return ctx, out
 
 
-def svg_texts(path: Path) -> tuple[tuple[int, int], str]:
-    """Width and height of an SVG file, after checking it parses as XML with an <svg> root, and
-    all its text (each <text>'s lines joined by newlines, one <text> a line)."""
-    root = ET.fromstring(path.read_text(encoding="utf-8"))
-    assert root.tag == f"{SVG_NS}svg", (path.name, root.tag)
-    width, height = int(root.get("width")), int(root.get("height"))
-    assert width > 0 and height > 0, (path.name, width, height)
-    texts = ["\n".join(span.text or "" for span in text.iter(f"{SVG_NS}tspan")) for text in root.iter(f"{SVG_NS}text")]
-    return (width, height), "\n".join(texts)
-
-
 def inline_svgs(page: str) -> list[str]:
     """The figures shown inline in report.html, by file name (each figure's clip ids carry its name)."""
     return [f"{name}.svg" for name in re.findall(r"<clipPath id='([\w]+)-clip0'>", page)]
@@ -117,20 +102,10 @@ def inline_svgs(page: str) -> list[str]:
 
 def check_svgs(out: Path, expected: set[str]) -> None:
     """Every expected SVG written, well-formed, of a sensible size, with its labels, and inline in
-    report.html (the file's markup itself); no other SVG, no PNG, no <img>."""
-    page = (out / "report.html").read_text(encoding="utf-8")
-    embedded = inline_svgs(page)
+    report.html (the file's markup itself, each once); no other SVG, no PNG, no <img>."""
+    embedded = inline_svgs((out / "report.html").read_text(encoding="utf-8"))
     assert set(embedded) == expected and len(embedded) == len(expected), embedded
-    assert page.count("<svg ") == len(expected) and "<img" not in page
-    assert {p.name for p in out.glob("*.svg")} == expected and not list(out.glob("*.png"))
-    for name in expected:
-        path = out / name
-        assert 2_000 < path.stat().st_size < 1_500_000, (name, path.stat().st_size)
-        (width, height), text = svg_texts(path)
-        assert 600 <= width <= 2000 and 300 <= height <= 1500, (name, width, height)
-        assert path.read_text(encoding="utf-8") in page, name
-        for label in FIGURE_TEXT[name]:
-            assert label in text, (name, label)
+    check_svg_files(out, {name: FIGURE_TEXT[name] for name in expected}, 1_500_000)
 
 
 def figures_of(ctx, tmp_path: Path) -> dict:
@@ -140,38 +115,6 @@ def figures_of(ctx, tmp_path: Path) -> dict:
     figures: dict = {}
     flight_report.sections(tmp_path, ctx, figures)
     return figures
-
-
-def _overlaps(a, b) -> bool:
-    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
-
-
-def check_figure(name: str, fig: svgplot.Figure) -> None:
-    """Units on every axis label drawn (an x axis without tick labels, above another on the same
-    time scale, has none); each legend right of its axes, clear of every axes and every other
-    legend, inside the figure; no line drawn with more points than two per pixel column, no path
-    with more than a few per pixel."""
-    legends = []
-    for ax in fig.axes:
-        assert UNIT.search(ax.ylabel), (name, ax.title, ax.ylabel)
-        if ax.show_xticks:
-            assert UNIT.search(ax.xlabel), (name, ax.title, ax.xlabel)
-        else:
-            assert not ax.xlabel and ax.x.shared, (name, ax.xlabel)
-        if ax.legend:
-            box = ax.legend_box()
-            assert ax.legend_entries() and box[0] >= ax.box[0] + ax.box[2], (name, box)
-            assert box[0] + box[2] <= fig.width and box[1] + box[3] <= fig.height, (name, box, fig.width)
-            assert not any(_overlaps(box, other.box) for other in fig.axes), (name, box)
-            legends.append(box)
-    assert legends, name
-    for i, a in enumerate(legends):
-        for b in legends[i + 1:]:
-            assert not _overlaps(a, b), (name, a, b)
-    svg = fig.svg()
-    for d in re.findall(r"<path d='(M[^']*)' stroke='#[0-9a-f]+' stroke-width", svg):
-        pairs = d.count(",")
-        assert pairs <= 2 * fig.width + 50, (name, pairs)
 
 
 def test_report_embeds_every_plot_and_each_is_a_valid_svg(report) -> None:
@@ -266,13 +209,8 @@ def test_legend_titles_notes_markers_and_an_inverted_axis_are_drawn() -> None:
 
 
 def test_the_flight_pipeline_does_not_import_matplotlib(session, tmp_path) -> None:
-    code = ("import sys; from pathlib import Path; from calibgraph.runner import InputSpec, run; "
-            f"run('flight', [InputSpec(Path({str(session)!r}))], Path({str(tmp_path / 'out')!r}), {SETS!r}); "
-            "print('matplotlib' in sys.modules)")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip().splitlines()[-1] == "False", done.stdout[-500:]
-    assert (tmp_path / "out" / "flight_track.svg").is_file()  # the report was drawn
+    check_no_matplotlib(f"run('flight', [InputSpec(Path({str(session)!r}))], Path({str(tmp_path / 'out')!r}), {SETS!r})",
+                        tmp_path, tmp_path / "out" / "flight_track.svg")
 
 
 def test_report_page_has_the_parameter_table_and_the_outlier_count(report) -> None:

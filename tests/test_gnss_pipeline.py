@@ -5,11 +5,7 @@ the u-blox F9 log on its own, and the inputs it must refuse."""
 from __future__ import annotations
 
 import logging
-import re
 import shutil
-import subprocess
-import sys
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -19,14 +15,13 @@ import yaml
 from calibgraph.errors import CalibgraphError, InputError
 from calibgraph.gnss import corrections
 from calibgraph.runner import InputSpec, run
-from helpers import DATA
+from helpers import DATA, check_figure, check_no_matplotlib, check_svg_files
 
 GEONET = DATA / "gnss" / "geonet_0759"
 OBS, NAV = GEONET / "07590920.05o", GEONET / "07590920.05n"
 HEADER = np.array([-3976219.5082, 3382372.5671, 3652512.9849])  # APPROX POSITION XYZ, RTKLIB's truth for it
 PIXEL = DATA / "gnss" / "android_pixel4_2021"
 UBLOX = DATA / "gnss" / "ublox_f9p_pygnssutils" / "pygpsdata_testobsnavdata.ubx"
-SVG_NS = "{http://www.w3.org/2000/svg}"
 # the report's figures and text each must show: axis labels with their units, legend entries, titles
 FIGURE_TEXT = {
     "skyplot.svg": ("spokes: azimuth [deg], clockwise from north", "rings: elevation [deg]", "GPS (11 satellites)",
@@ -38,7 +33,6 @@ FIGURE_TEXT = {
     "scatter_en.svg": ("east [m]", "north [m]", "snapshot epochs (115)", "mean", "reference",
                        "Positions, east-north from the reference"),
 }
-UNIT = re.compile(r"\[[^\]]+\]")  # a unit in the label: "north [m]"
 
 
 def rtklib_positions() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -72,17 +66,6 @@ def smoothed(tmp_path_factory):
     out = tmp_path_factory.mktemp("geonet") / "smoothed"
     return run("gnss", [InputSpec(OBS), InputSpec(NAV)], out,
                ["gnss.mode=smoothed", "gnss.reference_position=header", "report.plots=false"]), out
-
-
-def svg_texts(path: Path) -> tuple[tuple[int, int], str]:
-    """Width and height of an SVG file, after checking it parses as XML with an <svg> root, and
-    all its text (each <text>'s lines joined by newlines, one <text> a line)."""
-    root = ET.fromstring(path.read_text(encoding="utf-8"))
-    assert root.tag == f"{SVG_NS}svg", (path.name, root.tag)
-    width, height = int(root.get("width")), int(root.get("height"))
-    assert width > 0 and height > 0, (path.name, width, height)
-    texts = ["\n".join(span.text or "" for span in text.iter(f"{SVG_NS}tspan")) for text in root.iter(f"{SVG_NS}text")]
-    return (width, height), "\n".join(texts)
 
 
 def read_positions(out: Path) -> tuple[list[str], np.ndarray]:
@@ -143,50 +126,9 @@ def test_files_and_report(snapshot, smoothed):
     for key in ("mean_ecef", "mean_llh", "sigma_enu_m", "epochs", "residual_rms_m", "excluded", "constellations"):
         assert key in g
     assert g["constellations"]["G"]["satellites"] == 7 and g["epochs"] == 120
-    page = (out / "report.html").read_text(encoding="utf-8")
-    assert page.count("<svg ") == len(FIGURE_TEXT) and "<img" not in page and not list(out.glob("*.png"))
-    assert {p.name for p in out.glob("*.svg")} == set(FIGURE_TEXT)
-    for name, labels in FIGURE_TEXT.items():
-        path = out / name
-        assert 2_000 < path.stat().st_size < 500_000, (name, path.stat().st_size)
-        (width, height), text = svg_texts(path)
-        assert 600 <= width <= 2000 and 300 <= height <= 1500, (name, width, height)
-        assert path.read_text(encoding="utf-8") in page, name  # inline: the file's markup itself
-        for label in labels:
-            assert label in text, (name, label)
+    check_svg_files(out, FIGURE_TEXT, 500_000)
     assert not list(smoothed[1].glob("*.svg")) and not list(smoothed[1].glob("*.png"))  # report.plots: false
     assert not (smoothed[1] / "report.html").exists()
-
-
-def _overlaps(a, b) -> bool:
-    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
-
-
-def check_figure(name: str, fig) -> None:
-    """Units on every axis label drawn (a frameless skyplot's in its one label; an x axis without
-    tick labels, above another on the same time scale, has none); each legend right of its axes,
-    clear of every axes and every other legend, inside the figure; no line drawn with more points
-    than two per pixel column."""
-    legends = []
-    for ax in fig.axes:
-        if ax.frame:
-            assert UNIT.search(ax.ylabel), (name, ax.title, ax.ylabel)
-        if ax.show_xticks:
-            assert UNIT.search(ax.xlabel), (name, ax.title, ax.xlabel)
-        else:
-            assert not ax.xlabel and ax.x.shared, (name, ax.xlabel)
-        if ax.legend:
-            box = ax.legend_box()
-            assert ax.legend_entries() and box[0] >= ax.box[0] + ax.box[2], (name, box)
-            assert box[0] + box[2] <= fig.width and box[1] + box[3] <= fig.height, (name, box, fig.width)
-            assert not any(_overlaps(box, other.box) for other in fig.axes), (name, box)
-            legends.append(box)
-    assert legends, name
-    for i, a in enumerate(legends):
-        for b in legends[i + 1:]:
-            assert not _overlaps(a, b), (name, a, b)
-    for d in re.findall(r"<path d='(M[^']*)' stroke='#[0-9a-f]+' stroke-width", fig.svg()):
-        assert d.count(",") <= 2 * fig.width + 50, (name, d.count(","))
 
 
 def test_report_figures_have_units_legends_beside_and_the_data(snapshot):
@@ -263,14 +205,9 @@ def test_residual_figure_with_many_satellites_keeps_its_legend_and_labels_clear(
 
 
 def test_the_gnss_pipeline_does_not_import_matplotlib(tmp_path):
-    out = tmp_path / "out"
-    code = ("import sys; from pathlib import Path; from calibgraph.runner import InputSpec, run; "
-            f"run('gnss', [InputSpec(Path({str(OBS)!r})), InputSpec(Path({str(NAV)!r}))], Path({str(out)!r}), "
-            "['gnss.reference_position=header']); print('matplotlib' in sys.modules)")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip().splitlines()[-1] == "False", done.stdout[-500:]
-    assert (out / "skyplot.svg").is_file()  # the report was drawn
+    check_no_matplotlib(f"run('gnss', [InputSpec(Path({str(OBS)!r})), InputSpec(Path({str(NAV)!r}))], "
+                        f"Path({str(tmp_path / 'out')!r}), ['gnss.reference_position=header'])",
+                        tmp_path, tmp_path / "out" / "skyplot.svg")
 
 
 def test_android_raw_log_with_broadcast_orbits(tmp_path):

@@ -15,7 +15,7 @@ import yaml
 from calibgraph import allan
 from calibgraph.errors import CalibgraphError
 from calibgraph.runner import InputSpec, run
-from helpers import ROOT, XSENS_ACC, XSENS_FACTORY, XSENS_GYRO
+from helpers import ROOT, XSENS_ACC, XSENS_FACTORY, XSENS_GYRO, check_no_matplotlib, check_svg_files
 
 FS = 100.0
 
@@ -232,23 +232,9 @@ def test_pipeline_converts_counts_with_the_prior_and_writes_kalibr(session, tmp_
     assert "noise_density_x [m/s^2/sqrt(Hz)]" in text and "Kalibr imu.yaml" in text
 
 
-SVG = "{http://www.w3.org/2000/svg}"
 LEGEND = ("axis (points: measured)", "68.3 % interval", "sum of the fitted terms", "white noise N: slope −1/2",
           "bias instability: slope 0", "rate random walk: slope +1/2", "N at τ = 1 s, square",
           "K at τ = 3 s, triangle")
-
-
-def svg_text(path) -> str:
-    """All the text of an SVG file (one <text> a line), after checking that it parses as XML with
-    an <svg> root of a positive, sensible size."""
-    import xml.etree.ElementTree as ET
-
-    root = ET.fromstring(path.read_text(encoding="utf-8"))
-    assert root.tag == f"{SVG}svg", (path.name, root.tag)
-    width, height = int(root.get("width")), int(root.get("height"))
-    assert 600 <= width <= 2000 and 300 <= height <= 1500, (path.name, width, height)
-    texts = root.iter(f"{SVG}text")
-    return "\n".join("\n".join(span.text or "" for span in text.iter(f"{SVG}tspan")) for text in texts)
 
 
 def check_report(out, ctx, expected: dict[str, str]) -> None:
@@ -258,17 +244,8 @@ def check_report(out, ctx, expected: dict[str, str]) -> None:
     both axes, the legend right of the axes inside the figure, every point and band of every axis."""
     from calibgraph.pipelines.stages.noise_results import figure_allan
 
-    page = (out / "report.html").read_text(encoding="utf-8")
-    assert {p.name for p in out.glob("*.svg")} == set(expected) and not list(out.glob("*.png"))
-    assert page.count("<svg ") == len(expected) and "<img" not in page
-    for name, unit in expected.items():
-        path = out / name
-        assert 2_000 < path.stat().st_size < 500_000, (name, path.stat().st_size)
-        assert path.read_text(encoding="utf-8") in page, name
-        text = svg_text(path)
-        assert f"Allan deviation [{unit}]" in text and "averaging time τ [s]" in text, (name, text)
-        for label in LEGEND:
-            assert label in text, (name, label)
+    check_svg_files(out, {name: (f"Allan deviation [{unit}]", "averaging time τ [s]", *LEGEND)
+                          for name, unit in expected.items()}, 500_000)
     for sensor, r in ctx.results["noise"].items():
         assert f"allan_{sensor}.svg" in expected
         fig = figure_allan(r, 0.683)
@@ -306,18 +283,10 @@ def test_log_axes_have_readable_decade_ticks():
 
 
 def test_the_noise_pipeline_does_not_import_matplotlib(session, tmp_path):
-    import subprocess
-    import sys
-
     path, prior, _, _ = session
     out = tmp_path / "out"
-    code = ("import sys; from pathlib import Path; from calibgraph.runner import InputSpec, run; "
-            f"run('noise', [InputSpec(Path({str(path)!r}))], Path({str(out)!r}), priors=[{f'imu={prior}'!r}]); "
-            "print('matplotlib' in sys.modules)")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip().splitlines()[-1] == "False", done.stdout[-500:]
-    assert (out / "allan_gyro.svg").is_file()  # the report was drawn
+    check_no_matplotlib(f"run('noise', [InputSpec(Path({str(path)!r}))], Path({str(out)!r}), "
+                        f"priors=[{f'imu={prior}'!r}])", tmp_path, out / "allan_gyro.svg")
 
 
 def test_pipeline_without_a_prior_stays_in_counts_and_says_so(session, tmp_path):

@@ -16,7 +16,7 @@ from calibgraph.pipelines.imu_intrinsics import ImuIntrinsicsConfig
 from calibgraph.pipelines.stages import accel_calibration, gyro_calibration, mag_report, report
 from calibgraph.readers import TableOptions, read_input
 from calibgraph.svgplot import envelope, thin_points
-from helpers import XSENS_ACC, XSENS_GRAVITY, XSENS_GYRO
+from helpers import XSENS_ACC, XSENS_GRAVITY, XSENS_GYRO, overlaps
 
 UNIT = re.compile(r"\[[^\]]+\]\s*$")  # a label ends in its unit: "time [s]", "static poses [count]"
 
@@ -101,10 +101,6 @@ def _assert_units(fig):
                 assert UNIT.search(label), f"{ax.title!r}: axis label {label!r} has no unit"
 
 
-def _overlaps(a, b):
-    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
-
-
 def _legends_beside(fig):
     """A legend is off the data: right of its axes, clear of every axes' box, inside the figure."""
     legends = 0
@@ -115,7 +111,7 @@ def _legends_beside(fig):
         box = ax.legend_box()
         assert ax.legend_entries() and box[0] >= ax.box[0] + ax.box[2], (ax.title, box)
         assert box[0] + box[2] <= fig.width and box[1] + box[3] <= fig.height, (ax.title, box, fig.width)
-        assert not any(_overlaps(box, other.box) for other in fig.axes), (ax.title, box)
+        assert not any(overlaps(box, other.box) for other in fig.axes), (ax.title, box)
     return legends
 
 
