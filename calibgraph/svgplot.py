@@ -126,11 +126,8 @@ def _band_columns(px: np.ndarray, top: np.ndarray, bottom: np.ndarray) -> tuple[
 # --- colours, text ----------------------------------------------------------------------------
 
 def sequential(fraction: np.ndarray) -> list[str]:
-    """Colours (viridis) for values in [0, 1]: dark blue to yellow."""
-    f = np.clip(np.asarray(fraction, float), 0.0, 1.0) * (len(_VIRIDIS) - 1)
-    i = np.minimum(f.astype(int), len(_VIRIDIS) - 2)
-    rgb = _VIRIDIS[i] + (f - i)[:, None] * (_VIRIDIS[i + 1] - _VIRIDIS[i])
-    return ["#%02x%02x%02x" % tuple(int(round(c)) for c in row) for row in rgb]
+    """Colours (viridis) for values in [0, 1]: dark blue to yellow, as ``#rrggbb``."""
+    return ["#%02x%02x%02x" % tuple(int(c) for c in row) for row in viridis_rgb(fraction)]
 
 
 def viridis_rgb(fraction: np.ndarray) -> np.ndarray:
@@ -397,7 +394,7 @@ class Axes:
     def dots(self, x, y, color: str | Sequence[str] = TEXT, size: float = 3.0, label: str = "",
              alpha: float = 1.0, marker: str = "o") -> Series:
         """Markers of ``size`` px at (x, y): circles, squares ("s"), plus signs ("+"), crosses
-        ("x"), outlines ("o-open", "s-open") or stars ("*"); ``color``
+        ("x"), outlines ("o-open", "s-open", "^-open": a triangle, apex up) or stars ("*"); ``color``
         may give one colour per dot. Dense clouds keep one dot per dot-sized cell."""
         x, y = np.asarray(x, float), np.asarray(y, float)
         return self._add(Series("dots", x, y, color, label, size, marker, alpha), x, y)
@@ -689,6 +686,11 @@ def _markers(px: np.ndarray, py: np.ndarray, size: float, marker: str, color: st
         d = "".join("M" + " ".join(f"{a + u:.1f},{b + v:.1f}" for u, v in zip(sx.tolist(), sy.tolist())) + "Z"
                     for a, b in zip(xs, ys))
         return f"<path d='{d}' fill='{color}' fill-opacity='{alpha:g}'/>"
+    if marker == "^-open":  # triangles, apex up, outlined 1.3 px wide
+        r = size / 2
+        d = "".join(f"M{a:.1f} {b - 1.1 * r:.1f}L{a + r:.1f} {b + 0.75 * r:.1f}L{a - r:.1f} {b + 0.75 * r:.1f}Z"
+                    for a, b in zip(xs, ys))
+        return f"<path d='{d}' stroke='{color}' stroke-width='1.3' stroke-opacity='{alpha:g}' fill='none'/>"
     if marker in ("o-open", "s-open"):  # outlines, 1.5 px wide
         r = size / 2 - 0.75
         if marker == "s-open":

@@ -200,18 +200,6 @@ def _minor_grid(ax: Axes) -> None:
                     add(m * 10.0**k, color="#f3f3f3", width=1.0)
 
 
-def _triangle(ax: Axes, x: float, y: float, color: str, size: float = 9.0) -> None:
-    """An open triangle of ``size`` px centred on (x, y), drawn as a closed line on the log-log
-    axes' fixed limits (svgplot has no triangle marker)."""
-    left, top, w, h = ax.box
-    (x0, x1), (y0, y1) = ax.x.fixed, ax.y.fixed
-    per_x, per_y = w / math.log10(x1 / x0), h / math.log10(y1 / y0)  # px per decade
-    r = size / 2
-    px = np.array([0.0, r, -r, 0.0])  # apex up, base below; px right
-    py = np.array([r * 1.1, -r * 0.75, -r * 0.75, r * 1.1])  # px up
-    ax.line(x * 10.0 ** (px / per_x), y * 10.0 ** (py / per_y), color=color, width=1.3)
-
-
 def figure_allan(r: SensorNoise, confidence: float | None = None) -> Figure:
     """One sensor's overlapping Allan deviation, log-log: per axis the points with their
     confidence band, the fitted sum and each of its terms' slope lines (N at tau = 1 s marked by a
@@ -241,7 +229,7 @@ def figure_allan(r: SensorNoise, confidence: float | None = None) -> Figure:
         if fit.N > 0:
             ax.dots([1.0], [fit.N], color=colors[j], size=8, marker="s-open")
         if fit.K > 0:
-            _triangle(ax, 3.0, fit.K, colors[j])
+            ax.dots([3.0], [fit.K], color=colors[j], size=9, marker="^-open")
     # the key: what each axis's colour draws (symbols without data)
     interval = f"{100 * confidence:.1f} % interval" if confidence is not None else "confidence interval"
     ax.band([], [], [], color=KEY, alpha=0.3, label=f"{interval}\nof each point")
